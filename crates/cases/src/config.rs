@@ -1,0 +1,793 @@
+//! The case file: TOML in SI units. Unknown keys are errors (serde `deny_unknown_fields`);
+//! values are range-checked in [`Case::validate`] with messages that name the key, the value
+//! and the reason. `--set key.path=value` overrides are applied to the TOML tree before it is
+//! deserialised, so they obey the same checks.
+
+use granflow_core::{Error, Face, Result};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Case {
+    #[serde(default)]
+    pub run: Run,
+    #[serde(default)]
+    pub output: Output,
+    pub domain: DomainConfig,
+    pub contact: ContactConfig,
+    #[serde(default)]
+    pub species: Vec<Species>,
+    #[serde(default)]
+    pub particles: ParticlesConfig,
+    pub electrostatics: Option<Electrostatics>,
+    pub cohesion: Option<Cohesion>,
+    /// extra plane walls
+    #[serde(default)]
+    pub plane: Vec<PlaneConfig>,
+    #[serde(default)]
+    pub probe: Probe,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Run {
+    #[serde(default = "default_name")]
+    pub name: String,
+    /// number of steps (takes precedence over `duration`)
+    pub steps: Option<u64>,
+    /// simulated time, s
+    pub duration: Option<f64>,
+    /// time step, s; chosen from the contact time when absent
+    pub dt: Option<f64>,
+    /// dt = t_c / steps_per_contact when dt is not given
+    #[serde(default = "default_steps_per_contact")]
+    pub steps_per_contact: f64,
+    /// run with a dt above the stability bound
+    #[serde(default)]
+    pub force_dt: bool,
+    /// seed of the random placement
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+    /// Verlet skin, m (default 0.2 of the largest diameter, as the LAMMPS benchmark)
+    pub skin: Option<f64>,
+    /// stop when an overlap exceeds this fraction of the smaller radius
+    #[serde(default = "default_max_overlap")]
+    pub max_overlap: f64,
+    /// impact speed used to size the Hertz contact time, m/s
+    #[serde(default = "default_impact_velocity")]
+    pub impact_velocity: f64,
+    /// stop when the translational kinetic energy falls below this, J (0 = never)
+    #[serde(default)]
+    pub stop_below_kinetic_energy: f64,
+    /// worker threads (0 = RAYON_NUM_THREADS or all cores)
+    #[serde(default)]
+    pub threads: usize,
+}
+
+fn default_name() -> String {
+    "granflow".into()
+}
+fn default_steps_per_contact() -> f64 {
+    50.0
+}
+fn default_seed() -> u64 {
+    1
+}
+fn default_max_overlap() -> f64 {
+    0.2
+}
+fn default_impact_velocity() -> f64 {
+    1.0
+}
+
+impl Default for Run {
+    fn default() -> Self {
+        Run {
+            name: default_name(),
+            steps: None,
+            duration: None,
+            dt: None,
+            steps_per_contact: default_steps_per_contact(),
+            force_dt: false,
+            seed: default_seed(),
+            skin: None,
+            max_overlap: default_max_overlap(),
+            impact_velocity: default_impact_velocity(),
+            stop_below_kinetic_energy: 0.0,
+            threads: 0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Output {
+    /// steps between rows of the time series (series.csv)
+    #[serde(default = "default_every")]
+    pub every: u64,
+    /// steps between particle snapshots (particles_*.vtu); 0 = first and last only
+    #[serde(default)]
+    pub vtk_every: u64,
+    /// write VTK snapshots at all
+    #[serde(default = "default_true")]
+    pub vtk: bool,
+    /// steps between checkpoints; 0 = only at the end (and when stopped)
+    #[serde(default)]
+    pub checkpoint_every: u64,
+}
+
+fn default_every() -> u64 {
+    100
+}
+fn default_true() -> bool {
+    true
+}
+
+impl Default for Output {
+    fn default() -> Self {
+        Output {
+            every: default_every(),
+            vtk_every: 0,
+            vtk: true,
+            checkpoint_every: 0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DomainConfig {
+    /// lower corner, m
+    pub lo: [f64; 3],
+    /// upper corner, m
+    pub hi: [f64; 3],
+    #[serde(default)]
+    pub periodic: [bool; 3],
+    /// m/s^2
+    #[serde(default = "default_gravity")]
+    pub gravity: [f64; 3],
+    /// per-face wall settings, keyed xlo, xhi, ylo, yhi, zlo, zhi; every non-periodic face is a wall
+    #[serde(default)]
+    pub walls: BTreeMap<String, FaceConfig>,
+}
+
+fn default_gravity() -> [f64; 3] {
+    [0.0, 0.0, -9.81]
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct FaceConfig {
+    /// false leaves the face open (particles crossing it stop the run)
+    pub wall: Option<bool>,
+    /// particle-wall friction of this face (default contact.wall_friction)
+    pub friction: Option<f64>,
+    #[serde(default)]
+    pub motion: Motion,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Motion {
+    /// "fixed" or "sinusoidal"
+    #[serde(default = "default_motion_kind")]
+    pub kind: String,
+    /// m
+    pub amplitude: Option<f64>,
+    /// Gamma = A (2 pi f)^2 / g, instead of the amplitude
+    pub gamma: Option<f64>,
+    /// Hz
+    pub frequency: Option<f64>,
+    /// rad
+    #[serde(default)]
+    pub phase: f64,
+    /// direction of the displacement (default: the wall normal)
+    pub direction: Option<[f64; 3]>,
+}
+
+fn default_motion_kind() -> String {
+    "fixed".into()
+}
+
+impl Default for Motion {
+    fn default() -> Self {
+        Motion {
+            kind: default_motion_kind(),
+            amplitude: None,
+            gamma: None,
+            frequency: None,
+            phase: 0.0,
+            direction: None,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlaneConfig {
+    pub name: Option<String>,
+    /// a point on the plane at rest, m
+    pub point: [f64; 3],
+    /// normal pointing to the particles' side
+    pub normal: [f64; 3],
+    pub friction: Option<f64>,
+    #[serde(default)]
+    pub motion: Motion,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ContactConfig {
+    /// "linear" (spring-dashpot) or "hertz"
+    #[serde(default = "default_model")]
+    pub model: String,
+    /// normal spring k, N/m (linear)
+    pub stiffness: Option<f64>,
+    /// dashpot eta, kg/s (linear; instead of restitution)
+    pub damping: Option<f64>,
+    /// normal coefficient of restitution e, 0 < e <= 1
+    pub restitution: Option<f64>,
+    /// Young's modulus E, Pa (hertz)
+    pub youngs_modulus: Option<f64>,
+    /// Poisson ratio nu (hertz)
+    #[serde(default = "default_poisson")]
+    pub poisson_ratio: f64,
+    /// k_t / k_n (linear)
+    #[serde(default = "default_kt_ratio")]
+    pub tangential_stiffness_ratio: f64,
+    /// eta_t / eta_n
+    #[serde(default = "default_eta_t_ratio")]
+    pub tangential_damping_ratio: f64,
+    /// particle-particle Coulomb friction mu
+    #[serde(default)]
+    pub friction: f64,
+    /// particle-wall friction (default: `friction`)
+    pub wall_friction: Option<f64>,
+}
+
+fn default_model() -> String {
+    "linear".into()
+}
+fn default_poisson() -> f64 {
+    0.3
+}
+fn default_kt_ratio() -> f64 {
+    2.0 / 7.0
+}
+fn default_eta_t_ratio() -> f64 {
+    0.5
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Species {
+    pub name: String,
+    /// kg/m^3
+    pub density: f64,
+    /// m (monodisperse)
+    pub diameter: Option<f64>,
+    /// [min, max], m: diameters uniform in this range
+    pub diameter_range: Option<[f64; 2]>,
+    /// how many to place (lattice, random, pour)
+    #[serde(default)]
+    pub count: usize,
+    /// C
+    #[serde(default)]
+    pub charge: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct Region {
+    /// m
+    pub lo: [f64; 3],
+    /// m
+    pub hi: [f64; 3],
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ParticlesConfig {
+    /// "lattice", "random", "pour", "list" or "lammps_data"
+    pub placement: Option<String>,
+    /// LAMMPS `atom_style sphere` data file (Atoms: id type diameter density x y z); sets placement
+    pub from_lammps_data: Option<String>,
+    /// where lattice, random and pour place particles (default: the domain)
+    pub region: Option<Region>,
+    /// lattice spacing, m (default 1.25 of the largest diameter)
+    pub spacing: Option<f64>,
+    /// random displacement of lattice sites, +- m per component
+    #[serde(default)]
+    pub jitter: f64,
+    /// initial velocity, m/s
+    #[serde(default)]
+    pub velocity: [f64; 3],
+    /// random velocity added, uniform in +- this per component, m/s
+    #[serde(default)]
+    pub velocity_spread: f64,
+    /// pouring rate, particles/s
+    pub rate: Option<f64>,
+    /// accept overlapping initial particles
+    #[serde(default)]
+    pub allow_overlap: bool,
+    /// explicit particles (placement = "list")
+    #[serde(default)]
+    pub list: Vec<ParticleSpec>,
+}
+
+impl Default for ParticlesConfig {
+    fn default() -> Self {
+        ParticlesConfig {
+            placement: None,
+            from_lammps_data: None,
+            region: None,
+            spacing: None,
+            jitter: 0.0,
+            velocity: [0.0; 3],
+            velocity_spread: 0.0,
+            rate: None,
+            allow_overlap: false,
+            list: Vec::new(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ParticleSpec {
+    /// m
+    pub position: [f64; 3],
+    /// m/s
+    #[serde(default)]
+    pub velocity: [f64; 3],
+    /// rad/s
+    #[serde(default)]
+    pub omega: [f64; 3],
+    /// index into [[species]]
+    #[serde(default)]
+    pub species: usize,
+    /// overrides the species diameter, m
+    pub diameter: Option<f64>,
+    /// overrides the species charge, C
+    pub charge: Option<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Electrostatics {
+    /// permittivity of the medium, F/m (default vacuum)
+    pub permittivity: Option<f64>,
+    /// centre-distance cutoff, m
+    pub cutoff: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Cohesion {
+    /// Hamaker constant, J
+    pub hamaker: f64,
+    /// minimum surface separation, m
+    #[serde(default = "default_min_separation")]
+    pub min_separation: f64,
+    /// surface-gap cutoff, m
+    pub cutoff: f64,
+}
+
+fn default_min_separation() -> f64 {
+    4e-10
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct Probe {
+    /// measure restitution and contact duration of the first collision of particle 1
+    /// (with particle 2, or with a wall when it is alone)
+    #[serde(default)]
+    pub collision: bool,
+    /// record the lift-off of particle 1 from the floor (zlo): phase and height
+    #[serde(default)]
+    pub takeoff: bool,
+    /// measure the bed: solid fraction between these heights, [z_lo, z_hi] in m
+    pub solid_fraction_slab: Option<[f64; 2]>,
+}
+
+/// Parses a case from TOML text with `--set key.path=value` overrides applied.
+pub fn parse_case(text: &str, overrides: &[String]) -> Result<Case> {
+    let mut tree: toml::Table = text
+        .parse()
+        .map_err(|e: toml::de::Error| Error::input("case file", "(TOML)", e.to_string()))?;
+    for o in overrides {
+        apply_override(&mut tree, o)?;
+    }
+    let case: Case = tree
+        .try_into()
+        .map_err(|e: toml::de::Error| describe_serde_error(e))?;
+    case.validate()?;
+    Ok(case)
+}
+
+fn describe_serde_error(e: toml::de::Error) -> Error {
+    let msg = e.message().to_string();
+    // serde's "unknown field `x`, expected one of ..." names the key itself
+    let key = msg
+        .split('`')
+        .nth(1)
+        .map(str::to_string)
+        .unwrap_or_else(|| "case file".into());
+    Error::input(key, "(see message)", msg)
+}
+
+/// `key.path=value`: value read as TOML, else as a bare string.
+pub fn apply_override(tree: &mut toml::Table, spec: &str) -> Result<()> {
+    let (path, raw) = spec
+        .split_once('=')
+        .ok_or_else(|| Error::input("--set", spec, "expected key.path=value"))?;
+    let path = path.trim();
+    let raw = raw.trim();
+    let value: toml::Value = match format!("v = {raw}").parse::<toml::Table>() {
+        Ok(mut t) => t.remove("v").unwrap(),
+        Err(_) => toml::Value::String(raw.to_string()),
+    };
+    let keys: Vec<&str> = path.split('.').collect();
+    if keys.iter().any(|k| k.is_empty()) {
+        return Err(Error::input("--set", spec, "empty key in the path"));
+    }
+    let mut table = tree;
+    for k in &keys[..keys.len() - 1] {
+        let entry = table
+            .entry(k.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        table = match entry {
+            toml::Value::Table(t) => t,
+            _ => return Err(Error::input(path, raw, format!("`{k}` is not a table"))),
+        };
+    }
+    table.insert(keys[keys.len() - 1].to_string(), value);
+    Ok(())
+}
+
+fn positive(key: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::input(key, v, "must be a positive number"))
+    }
+}
+
+fn non_negative(key: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(Error::input(key, v, "must be zero or positive"))
+    }
+}
+
+fn finite3(key: &str, v: [f64; 3]) -> Result<()> {
+    if v.iter().all(|x| x.is_finite()) {
+        Ok(())
+    } else {
+        Err(Error::input(key, format!("{v:?}"), "must be finite"))
+    }
+}
+
+impl Case {
+    /// Range checks beyond what the types say.
+    pub fn validate(&self) -> Result<()> {
+        let r = &self.run;
+        if let Some(dt) = r.dt {
+            positive("run.dt", dt)?;
+        }
+        if let Some(d) = r.duration {
+            positive("run.duration", d)?;
+        }
+        positive("run.steps_per_contact", r.steps_per_contact)?;
+        if let Some(s) = r.skin {
+            positive("run.skin", s)?;
+        }
+        positive("run.max_overlap", r.max_overlap)?;
+        positive("run.impact_velocity", r.impact_velocity)?;
+        non_negative("run.stop_below_kinetic_energy", r.stop_below_kinetic_energy)?;
+        if self.output.every == 0 {
+            return Err(Error::input("output.every", 0, "must be at least 1 step"));
+        }
+
+        let d = &self.domain;
+        finite3("domain.lo", d.lo)?;
+        finite3("domain.hi", d.hi)?;
+        finite3("domain.gravity", d.gravity)?;
+        for k in 0..3 {
+            if d.hi[k] <= d.lo[k] {
+                return Err(Error::input(
+                    "domain.hi",
+                    format!("{:?}", d.hi),
+                    format!("must exceed domain.lo = {:?} on every axis", d.lo),
+                ));
+            }
+        }
+        for (name, face) in &d.walls {
+            let Some(f) = Face::from_name(name) else {
+                return Err(Error::input(
+                    format!("domain.walls.{name}"),
+                    name,
+                    "unknown face: use xlo, xhi, ylo, yhi, zlo or zhi",
+                ));
+            };
+            if d.periodic[f.axis()] && face.wall == Some(true) {
+                return Err(Error::input(
+                    format!("domain.walls.{name}.wall"),
+                    true,
+                    "this axis is periodic and cannot have a wall",
+                ));
+            }
+            if let Some(mu) = face.friction {
+                non_negative(&format!("domain.walls.{name}.friction"), mu)?;
+            }
+            face.motion
+                .validate(&format!("domain.walls.{name}.motion"))?;
+        }
+        for (i, p) in self.plane.iter().enumerate() {
+            finite3(&format!("plane[{i}].point"), p.point)?;
+            let n = p.normal;
+            if !(n.iter().all(|x| x.is_finite()) && n.iter().map(|x| x * x).sum::<f64>() > 0.0) {
+                return Err(Error::input(
+                    format!("plane[{i}].normal"),
+                    format!("{n:?}"),
+                    "must be a non-zero vector",
+                ));
+            }
+            p.motion.validate(&format!("plane[{i}].motion"))?;
+        }
+
+        let c = &self.contact;
+        match c.model.as_str() {
+            "linear" => {
+                let k = c.stiffness.ok_or_else(|| {
+                    Error::input(
+                        "contact.stiffness",
+                        "(missing)",
+                        "the linear model needs a spring stiffness in N/m",
+                    )
+                })?;
+                positive("contact.stiffness", k)?;
+                match (c.damping, c.restitution) {
+                    (Some(_), Some(_)) => {
+                        return Err(Error::input(
+                            "contact.damping",
+                            c.damping.unwrap(),
+                            "give either contact.damping or contact.restitution, not both",
+                        ));
+                    }
+                    (Some(eta), None) => non_negative("contact.damping", eta)?,
+                    (None, Some(e)) => check_restitution(e)?,
+                    (None, None) => {
+                        return Err(Error::input(
+                            "contact.restitution",
+                            "(missing)",
+                            "the linear model needs contact.restitution or contact.damping",
+                        ));
+                    }
+                }
+                non_negative(
+                    "contact.tangential_stiffness_ratio",
+                    c.tangential_stiffness_ratio,
+                )?;
+            }
+            "hertz" => {
+                let e = c.youngs_modulus.ok_or_else(|| {
+                    Error::input(
+                        "contact.youngs_modulus",
+                        "(missing)",
+                        "the Hertz model needs Young's modulus in Pa",
+                    )
+                })?;
+                positive("contact.youngs_modulus", e)?;
+                if !(c.poisson_ratio > -1.0 && c.poisson_ratio < 0.5) {
+                    return Err(Error::input(
+                        "contact.poisson_ratio",
+                        c.poisson_ratio,
+                        "must lie in (-1, 0.5)",
+                    ));
+                }
+                let e = c.restitution.ok_or_else(|| {
+                    Error::input(
+                        "contact.restitution",
+                        "(missing)",
+                        "the Hertz model needs a restitution",
+                    )
+                })?;
+                check_restitution(e)?;
+                if c.damping.is_some() {
+                    return Err(Error::input(
+                        "contact.damping",
+                        c.damping.unwrap(),
+                        "the Hertz model takes contact.restitution",
+                    ));
+                }
+            }
+            other => {
+                return Err(Error::input(
+                    "contact.model",
+                    other,
+                    "unknown contact model: use \"linear\" or \"hertz\"",
+                ));
+            }
+        }
+        non_negative(
+            "contact.tangential_damping_ratio",
+            c.tangential_damping_ratio,
+        )?;
+        non_negative("contact.friction", c.friction)?;
+        if let Some(mu) = c.wall_friction {
+            non_negative("contact.wall_friction", mu)?;
+        }
+
+        for (i, s) in self.species.iter().enumerate() {
+            let key = |f: &str| format!("species[{i}].{f}");
+            positive(&key("density"), s.density)?;
+            match (s.diameter, s.diameter_range) {
+                (Some(d), None) => positive(&key("diameter"), d)?,
+                (None, Some([a, b])) => {
+                    positive(&key("diameter_range"), a)?;
+                    if !(b >= a && b.is_finite()) {
+                        return Err(Error::input(
+                            key("diameter_range"),
+                            format!("[{a}, {b}]"),
+                            "needs min <= max",
+                        ));
+                    }
+                }
+                (Some(_), Some(_)) => {
+                    return Err(Error::input(
+                        key("diameter"),
+                        s.diameter.unwrap(),
+                        "give diameter or diameter_range, not both",
+                    ));
+                }
+                (None, None) if self.particles.from_lammps_data.is_none() => {
+                    return Err(Error::input(
+                        key("diameter"),
+                        "(missing)",
+                        "each species needs a diameter or a diameter_range",
+                    ));
+                }
+                (None, None) => {}
+            }
+            if !s.charge.is_finite() {
+                return Err(Error::input(key("charge"), s.charge, "must be finite"));
+            }
+        }
+        let p = &self.particles;
+        non_negative("particles.jitter", p.jitter)?;
+        non_negative("particles.velocity_spread", p.velocity_spread)?;
+        finite3("particles.velocity", p.velocity)?;
+        if let Some(s) = p.spacing {
+            positive("particles.spacing", s)?;
+        }
+        if let Some(rate) = p.rate {
+            positive("particles.rate", rate)?;
+        }
+        if let Some(reg) = &p.region {
+            for k in 0..3 {
+                if reg.hi[k] <= reg.lo[k] {
+                    return Err(Error::input(
+                        "particles.region.hi",
+                        format!("{:?}", reg.hi),
+                        "must exceed particles.region.lo",
+                    ));
+                }
+            }
+        }
+        for (i, q) in p.list.iter().enumerate() {
+            if q.species >= self.species.len().max(1) && !self.species.is_empty() {
+                return Err(Error::input(
+                    format!("particles.list[{i}].species"),
+                    q.species,
+                    format!("there are {} species", self.species.len()),
+                ));
+            }
+            if let Some(d) = q.diameter {
+                positive(&format!("particles.list[{i}].diameter"), d)?;
+            }
+        }
+        if let Some(e) = &self.electrostatics {
+            positive("electrostatics.cutoff", e.cutoff)?;
+            if let Some(eps) = e.permittivity {
+                positive("electrostatics.permittivity", eps)?;
+            }
+        }
+        if let Some(c) = &self.cohesion {
+            non_negative("cohesion.hamaker", c.hamaker)?;
+            positive("cohesion.min_separation", c.min_separation)?;
+            positive("cohesion.cutoff", c.cutoff)?;
+        }
+        Ok(())
+    }
+}
+
+fn check_restitution(e: f64) -> Result<()> {
+    if e > 0.0 && e <= 1.0 {
+        Ok(())
+    } else {
+        Err(Error::input("contact.restitution", e, "must lie in (0, 1]"))
+    }
+}
+
+impl Motion {
+    fn validate(&self, key: &str) -> Result<()> {
+        match self.kind.as_str() {
+            "fixed" => Ok(()),
+            "sinusoidal" => {
+                let f = self.frequency.ok_or_else(|| {
+                    Error::input(
+                        format!("{key}.frequency"),
+                        "(missing)",
+                        "a sinusoidal wall needs a frequency in Hz",
+                    )
+                })?;
+                positive(&format!("{key}.frequency"), f)?;
+                match (self.amplitude, self.gamma) {
+                    (Some(a), None) => non_negative(&format!("{key}.amplitude"), a),
+                    (None, Some(g)) => non_negative(&format!("{key}.gamma"), g),
+                    _ => Err(Error::input(
+                        format!("{key}.amplitude"),
+                        format!("{:?}", self.amplitude),
+                        "give exactly one of amplitude (m) or gamma (A (2 pi f)^2 / g)",
+                    )),
+                }
+            }
+            other => Err(Error::input(
+                format!("{key}.kind"),
+                other,
+                "unknown motion: use \"fixed\" or \"sinusoidal\"",
+            )),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MIN: &str = r#"
+[domain]
+lo = [0, 0, 0]
+hi = [0.01, 0.01, 0.01]
+[contact]
+stiffness = 1000.0
+restitution = 0.9
+[[species]]
+name = "glass"
+density = 2500.0
+diameter = 1e-3
+"#;
+
+    #[test]
+    fn overrides_are_typed_or_strings() {
+        let c = parse_case(
+            MIN,
+            &["contact.restitution=0.5".into(), "run.name=head-on".into()],
+        )
+        .unwrap();
+        assert_eq!(c.contact.restitution, Some(0.5));
+        assert_eq!(c.run.name, "head-on");
+        let c = parse_case(MIN, &["domain.periodic=[true, true, false]".into()]).unwrap();
+        assert_eq!(c.domain.periodic, [true, true, false]);
+    }
+
+    #[test]
+    fn unknown_key_and_bad_values_are_named() {
+        let e = parse_case(&format!("{MIN}\n[run]\nstepz = 3\n"), &[]).unwrap_err();
+        assert!(e.to_string().contains("stepz"), "{e}");
+        let e = parse_case(MIN, &["species.0.density=-1".into()]);
+        // species is an array: a path through it is refused, not silently ignored
+        assert!(e.is_err());
+        let bad = MIN.replace("density = 2500.0", "density = -2500.0");
+        let e = parse_case(&bad, &[]).unwrap_err();
+        assert!(
+            e.to_string().contains("species[0].density") && e.to_string().contains("-2500"),
+            "{e}"
+        );
+        assert_eq!(e.exit_code(), 2);
+    }
+}

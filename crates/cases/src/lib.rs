@@ -1,0 +1,22 @@
+//! granflow-cases: from case files to results.
+//!
+//! - [`config`]: the TOML case schema, `--set` overrides and input checks
+//! - [`build`]: scenario builders (walls, placement, pouring) and derived quantities
+//! - [`lammps`]: LAMMPS `atom_style sphere` data files as start states
+//! - [`run`]: the run driver and its outputs (summary.json, series.csv, VTK, checkpoints)
+//! - [`checkpoint`]: bit-exact restart files
+//! - [`probes`]: measurements reported as named results
+//! - [`output`]: VTK XML writers
+//! - [`validation`]: validation cases with references, tolerances and sources
+
+pub mod build;
+pub mod checkpoint;
+pub mod config;
+pub mod lammps;
+pub mod output;
+pub mod probes;
+pub mod run;
+pub mod validation;
+
+pub use config::{Case, parse_case};
+pub use run::{Observer, Outcome, Progress, Quiet, RunOptions, Status, run_case};

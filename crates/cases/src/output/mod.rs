@@ -1,0 +1,3 @@
+//! Output writers: VTK XML for ParaView.
+
+pub mod vtk;

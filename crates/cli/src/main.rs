@@ -1,0 +1,232 @@
+//! The `granflow` binary.
+//!
+//! - `granflow run CASE.toml [--out DIR] [--set key.path=value ...] [--restart CHECKPOINT]`
+//! - `granflow validate [NAME|--all] [--report DIR]`
+//! - `granflow` with no arguments runs the built-in default case.
+//!
+//! Exit codes: 0 success, 2 bad input, 3 unstable run, 4 I/O error, 130 stopped by a signal.
+
+mod report;
+mod validate;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use granflow_cases::{Observer, Progress, RunOptions, Status, parse_case, run_case};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+/// The built-in default case: a bed of glass beads settling in a box.
+pub const DEFAULT_CASE: &str = include_str!("../../../examples/settle.toml");
+
+#[derive(Parser)]
+#[command(
+    name = "granflow",
+    version,
+    about = "Granular two-phase flow simulator: soft-sphere DEM"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a case file (TOML, SI units)
+    Run {
+        /// the case file; `default` runs the built-in settling bed
+        case: String,
+        /// output folder (default: out/<case name>)
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// override a case value: key.path=value (TOML value, else a string)
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// continue from a checkpoint written by an earlier run of this case
+        #[arg(long)]
+        restart: Option<PathBuf>,
+        /// worker threads (default RAYON_NUM_THREADS or all cores)
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+    /// Run validation cases against analytic and published results
+    Validate {
+        /// case name (see --list); all with --all
+        name: Option<String>,
+        #[arg(long)]
+        all: bool,
+        /// list the validation cases
+        #[arg(long)]
+        list: bool,
+        /// folder of the report (Markdown and PNG plots)
+        #[arg(long, default_value = "validation-report")]
+        report: PathBuf,
+    },
+}
+
+/// Progress bar on a terminal, plain log lines otherwise.
+struct Console {
+    bar: Option<ProgressBar>,
+    last_line: std::time::Instant,
+}
+
+impl Console {
+    fn new() -> Self {
+        Console {
+            bar: None,
+            last_line: std::time::Instant::now(),
+        }
+    }
+}
+
+impl Observer for Console {
+    fn message(&mut self, line: &str) {
+        match &self.bar {
+            Some(bar) => bar.println(line),
+            None => eprintln!("{line}"),
+        }
+    }
+
+    fn progress(&mut self, p: &Progress) {
+        if std::io::stderr().is_terminal() {
+            let bar = self.bar.get_or_insert_with(|| {
+                let bar = ProgressBar::with_draw_target(
+                    Some(p.total_steps),
+                    ProgressDrawTarget::stderr(),
+                );
+                bar.set_style(
+                    ProgressStyle::with_template(
+                        "{bar:40.cyan/blue} {pos}/{len} steps  {msg}  ETA {eta}",
+                    )
+                    .unwrap()
+                    .progress_chars("=> "),
+                );
+                bar
+            });
+            bar.set_position(p.step);
+            bar.set_message(format!(
+                "t = {:.4e} / {:.4e} s  {:.3e} particle-steps/s  {} particles",
+                p.sim_time, p.end_time, p.particle_steps_per_s, p.particles
+            ));
+        } else if self.last_line.elapsed().as_secs_f64() > 10.0 || p.step == p.total_steps {
+            self.last_line = std::time::Instant::now();
+            eprintln!(
+                "step {}/{}  t = {:.4e} s  {:.3e} particle-steps/s",
+                p.step, p.total_steps, p.sim_time, p.particle_steps_per_s
+            );
+        }
+    }
+
+    fn finish(&mut self) {
+        if let Some(bar) = self.bar.take() {
+            bar.finish_and_clear();
+        }
+    }
+}
+
+fn run(
+    case_arg: &str,
+    out: Option<PathBuf>,
+    set: &[String],
+    restart: Option<PathBuf>,
+) -> Result<i32, granflow_core::Error> {
+    let (text, dir) = if case_arg == "default" {
+        (DEFAULT_CASE.to_string(), PathBuf::from("."))
+    } else {
+        let path = Path::new(case_arg);
+        let text = std::fs::read_to_string(path).map_err(|e| {
+            granflow_core::Error::input("CASE", case_arg, format!("cannot read the case file: {e}"))
+        })?;
+        (
+            text,
+            path.parent().map(Path::to_path_buf).unwrap_or_default(),
+        )
+    };
+    let case = parse_case(&text, set)?;
+    let out = out.unwrap_or_else(|| PathBuf::from("out").join(&case.run.name));
+    if case.run.threads > 0 && std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        let _ = rayon::ThreadPoolBuilder::new()
+            .num_threads(case.run.threads)
+            .build_global();
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        let _ = ctrlc::set_handler(move || stop.store(true, std::sync::atomic::Ordering::Relaxed));
+    }
+    let mut console = Console::new();
+    let opts = RunOptions {
+        out: out.clone(),
+        restart,
+        stop,
+    };
+    let outcome = run_case(&case, &dir, &opts, &mut console)?;
+    eprintln!("wrote {}", out.join("summary.json").display());
+    if let Some(c) = &outcome.checkpoint {
+        eprintln!("checkpoint {}", c.display());
+    }
+    Ok(match outcome.status {
+        Status::Completed => 0,
+        Status::Interrupted => {
+            eprintln!(
+                "stopped by a signal; restart with --restart {}",
+                outcome
+                    .checkpoint
+                    .map(|c| c.display().to_string())
+                    .unwrap_or_default()
+            );
+            130
+        }
+        Status::Unstable => {
+            if let Some(e) = outcome.error {
+                eprintln!("{e}");
+            }
+            3
+        }
+    })
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let code = match cli.command {
+        None => run("default", None, &[], None),
+        Some(Command::Run {
+            case,
+            out,
+            set,
+            restart,
+            threads,
+        }) => {
+            if let Some(t) = threads {
+                let _ = rayon::ThreadPoolBuilder::new()
+                    .num_threads(t)
+                    .build_global();
+            }
+            run(&case, out, &set, restart)
+        }
+        Some(Command::Validate {
+            name,
+            all,
+            list,
+            report,
+        }) => {
+            let r = validate::main(name.as_deref(), all, list, &report).context("validate");
+            match r {
+                Ok(code) => Ok(code),
+                Err(e) => {
+                    eprintln!("error: {e:#}");
+                    std::process::exit(4);
+                }
+            }
+        }
+    };
+    match code {
+        Ok(c) => std::process::exit(c),
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::exit(e.exit_code());
+        }
+    }
+}

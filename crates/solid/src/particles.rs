@@ -1,0 +1,86 @@
+//! Particles as a struct of arrays: one `Vec` per property, index = particle slot.
+//!
+//! Spheres only: moment of inertia I = 2/5 m R^2 (solid sphere).
+
+use granflow_core::Vec3;
+
+/// All particle state, SI units.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Particles {
+    /// Persistent identity (slot order may change; ids do not). 1-based like LAMMPS atom ids.
+    pub id: Vec<u64>,
+    /// m
+    pub position: Vec<Vec3>,
+    /// m/s
+    pub velocity: Vec<Vec3>,
+    /// rad/s
+    pub omega: Vec<Vec3>,
+    /// N (total force of the last evaluation, gravity included)
+    pub force: Vec<Vec3>,
+    /// N m
+    pub torque: Vec<Vec3>,
+    /// m
+    pub radius: Vec<f64>,
+    /// kg
+    pub mass: Vec<f64>,
+    /// kg m^2
+    pub inertia: Vec<f64>,
+    /// C
+    pub charge: Vec<f64>,
+    /// index into the case's species list
+    pub species: Vec<u32>,
+}
+
+impl Particles {
+    pub fn len(&self) -> usize {
+        self.position.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.position.is_empty()
+    }
+
+    /// Appends one sphere of radius `radius` (m) and density `density` (kg/m^3) at rest.
+    #[allow(clippy::too_many_arguments)]
+    pub fn push(
+        &mut self,
+        id: u64,
+        position: Vec3,
+        velocity: Vec3,
+        omega: Vec3,
+        radius: f64,
+        density: f64,
+        charge: f64,
+        species: u32,
+    ) {
+        let mass = density * 4.0 / 3.0 * std::f64::consts::PI * radius.powi(3);
+        self.id.push(id);
+        self.position.push(position);
+        self.velocity.push(velocity);
+        self.omega.push(omega);
+        self.force.push(Vec3::ZERO);
+        self.torque.push(Vec3::ZERO);
+        self.radius.push(radius);
+        self.mass.push(mass);
+        self.inertia.push(0.4 * mass * radius * radius);
+        self.charge.push(charge);
+        self.species.push(species);
+    }
+
+    /// Largest radius, m (0 for no particles).
+    pub fn max_radius(&self) -> f64 {
+        self.radius.iter().copied().fold(0.0, f64::max)
+    }
+
+    /// Total solid volume, m^3.
+    pub fn volume(&self) -> f64 {
+        self.radius
+            .iter()
+            .map(|r| 4.0 / 3.0 * std::f64::consts::PI * r.powi(3))
+            .sum()
+    }
+
+    pub fn total_mass(&self) -> f64 {
+        self.mass.iter().sum()
+    }
+}
