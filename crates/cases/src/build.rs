@@ -69,9 +69,9 @@ pub fn contact_model(case: &Case) -> ContactModel {
             c.restitution.unwrap(),
             c.tangential_damping_ratio,
         )),
-        _ => ContactModel::Linear(LinearSpringDashpot {
-            stiffness: c.stiffness.unwrap(),
-            damping: match (c.damping, c.restitution) {
+        _ => ContactModel::Linear(LinearSpringDashpot::new(
+            c.stiffness.unwrap(),
+            match (c.damping, c.restitution) {
                 (Some(eta), _) => LinearDamping::Coefficient(eta),
                 (None, Some(e)) => LinearDamping::Restitution {
                     restitution: e,
@@ -79,9 +79,9 @@ pub fn contact_model(case: &Case) -> ContactModel {
                 },
                 _ => unreachable!("validated"),
             },
-            tangential_stiffness_ratio: c.tangential_stiffness_ratio,
-            tangential_damping_ratio: c.tangential_damping_ratio,
-        }),
+            c.tangential_stiffness_ratio,
+            c.tangential_damping_ratio,
+        )),
     }
 }
 
@@ -398,7 +398,8 @@ pub fn build(case: &Case, case_dir: &Path) -> Result<Scenario> {
                     }
                 }
                 "random" => {
-                    let placed = insert_random(&mut rng, &domain, region, &queue, &particles, 200)?;
+                    let placed =
+                        insert_random(&mut rng, &domain, region, &queue, &particles, 5000)?;
                     if placed.len() < queue.len() {
                         return Err(Error::input(
                             "particles.region",
@@ -691,23 +692,25 @@ pub fn insert_random(
     if rmax <= 0.0 {
         return Ok(Vec::new());
     }
-    // hash grid of cell 2 rmax over the region
-    let cell = 2.0 * rmax;
-    let dims: Vec<usize> = (0..3)
-        .map(|k| (((hi[k] - lo[k]) / cell).ceil() as usize).max(1))
+    // hash grid of cells at least 2 rmax wide over the region (whole cells on periodic axes)
+    let periodic_region: Vec<bool> = (0..3)
+        .map(|k| {
+            domain.periodic[k]
+                && (hi[k] - lo[k] - domain.length()[k]).abs() <= 1e-12 * domain.length()[k]
+        })
         .collect();
+    let dims: Vec<usize> = (0..3)
+        .map(|k| (((hi[k] - lo[k]) / (2.0 * rmax)).floor() as usize).max(1))
+        .collect();
+    let cell: Vec<f64> = (0..3).map(|k| (hi[k] - lo[k]) / dims[k] as f64).collect();
     let mut grid: Vec<Vec<(Vec3, f64)>> = vec![Vec::new(); dims[0] * dims[1] * dims[2]];
     let cell_of = |x: Vec3| -> Option<[i64; 3]> {
-        let c = [0, 1, 2].map(|k| ((x[k] - lo[k]) / cell).floor() as i64);
-        Some(c)
+        Some([0, 1, 2].map(|k| ((x[k] - lo[k]) / cell[k]).floor() as i64))
     };
     let index = |c: [i64; 3]| -> Option<usize> {
         let mut c = c;
         for k in 0..3 {
-            if domain.periodic[k]
-                && dims[k] >= 3
-                && (hi[k] - lo[k] - domain.length()[k]).abs() < 1e-12
-            {
+            if periodic_region[k] {
                 c[k] = c[k].rem_euclid(dims[k] as i64);
             }
             if c[k] < 0 || c[k] >= dims[k] as i64 {

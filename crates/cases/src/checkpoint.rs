@@ -157,8 +157,11 @@ pub fn write(path: &Path, header: &Header, dem: &Dem) -> Result<()> {
             o.vec3s(&dem.list.shear)?;
             o.bools(&dem.list.touching)?;
             o.vec3s(&dem.list.reference)?;
-            o.vec3s(&dem.wall_shear)?;
-            o.bools(&dem.wall_touching)?;
+            for wc in &dem.wall_contacts {
+                o.u32s(&wc.candidates)?;
+                o.vec3s(&wc.shear)?;
+                o.bools(&wc.touching)?;
+            }
             o.vec3s(&dem.wall_force)?;
             o.0.flush()
         })()
@@ -213,14 +216,18 @@ pub fn load_state(path: &Path, body: &[u8], header: &Header, dem: &mut Dem) -> R
     p.inertia = i.f64s()?;
     p.charge = i.f64s()?;
     p.species = i.u32s()?;
+    p.update_inverses();
     dem.list.offsets = i.u32s()?;
     dem.list.neighbours = i.u32s()?;
     dem.list.shear = i.vec3s()?;
     dem.list.touching = i.bools()?;
     dem.list.reference = i.vec3s()?;
     dem.list.builds = header.list_builds;
-    dem.wall_shear = i.vec3s()?;
-    dem.wall_touching = i.bools()?;
+    for wc in dem.wall_contacts.iter_mut() {
+        wc.candidates = i.u32s()?;
+        wc.shear = i.vec3s()?;
+        wc.touching = i.bools()?;
+    }
     dem.wall_force = i.vec3s()?;
     let n = dem.particles.len();
     let consistent = [
@@ -233,7 +240,9 @@ pub fn load_state(path: &Path, body: &[u8], header: &Header, dem: &mut Dem) -> R
     .all(|&l| l == n)
         && dem.list.offsets.len() == n + 1
         && dem.list.shear.len() == dem.list.neighbours.len()
-        && dem.wall_shear.len() == n * dem.walls.len().max(1)
+        && dem.wall_contacts.iter().all(|w| {
+            w.shear.len() == w.candidates.len() && w.candidates.iter().all(|&c| (c as usize) < n)
+        })
         && dem.wall_force.len() == dem.walls.len();
     if !consistent {
         return Err(i.bad("array lengths do not agree with each other or with the case's walls"));

@@ -484,6 +484,10 @@ pub fn run_case(
         "timing": {
             "loop_s": state.loop_s,
             "particle_steps_per_s": state.particle_steps / state.loop_s.max(1e-12),
+            "integrate_s": dem.timers.integrate,
+            "neighbours_s": dem.timers.neighbours,
+            "pairs_s": dem.timers.pairs,
+            "walls_s": dem.timers.walls,
         },
         "outputs": {
             "series": "series.csv",

@@ -188,7 +188,7 @@ pub fn impact(restitution: f64, wall: bool, steps_per_contact: f64) -> Result<Im
 pub fn validate_head_on() -> Result<Validation> {
     let mut v = Validation {
         name: "head-on".into(),
-        title: "Head-on particle-particle and particle-wall collisions (linear spring-dashpot, dt = t_c/50)".into(),
+        title: "Head-on particle-particle and particle-wall collisions (linear spring-dashpot, dt = t_c/200)".into(),
         ..Default::default()
     };
     let mut e_pp = Vec::new();
@@ -197,7 +197,7 @@ pub fn validate_head_on() -> Result<Validation> {
     for e in [0.5, 0.7, 0.9, 1.0] {
         line.push((e, e));
         for wall in [false, true] {
-            let r = impact(e, wall, 50.0)?;
+            let r = impact(e, wall, 200.0)?;
             let kind = if wall { "wall" } else { "pair" };
             v.checks.push(Check::relative(
                 format!("restitution, {kind}, e = {e}"),
@@ -243,6 +243,31 @@ pub fn validate_head_on() -> Result<Validation> {
             },
         ],
         log_y: false,
+    });
+    // first-order convergence in dt: the dashpot sees the half-step velocity (as in LAMMPS nve/sphere)
+    let mut conv = Vec::new();
+    for n in [25.0, 50.0, 100.0, 200.0, 400.0] {
+        let r = impact(0.5, false, n)?;
+        conv.push((
+            n,
+            (r.restitution_measured / r.restitution_analytic - 1.0).abs(),
+        ));
+    }
+    v.notes.push(format!(
+        "e = 0.5, pair: |relative restitution error| against steps per contact {:?} (first order in dt)",
+        conv.iter().map(|c| (c.0, format!("{:.2e}", c.1))).collect::<Vec<_>>()
+    ));
+    v.plots.push(Plot {
+        file: "head_on_convergence.png".into(),
+        title: "Restitution error against time step, e = 0.5, pair".into(),
+        x_label: "steps per contact t_c/dt".into(),
+        y_label: "|e_measured/e - 1|".into(),
+        curves: vec![Curve {
+            label: "granflow".into(),
+            points: conv,
+            markers: true,
+        }],
+        log_y: true,
     });
     // Hertz: elastic contact time against Johnson's formula
     let hertz = hertz_impact(1.0)?;
@@ -321,6 +346,8 @@ wall_friction = {mu}
 name = "glass"
 density = {rho}
 diameter = {d}
+[particles]
+allow_overlap = true
 [[particles.list]]
 position = [0.005, 0.005, {z}]
 velocity = [{v0}, 0.0, 0.0]
@@ -337,14 +364,14 @@ velocity = [{v0}, 0.0, 0.0]
     for n in 0..steps {
         s.dem.step()?;
         let p = &s.dem.particles;
-        // slip velocity of the contact point: v_x - w_y R (w_y < 0 for rolling in +x)
-        let slip = p.velocity[0].x + p.omega[0].y * r;
+        // slip velocity of the contact point: v_x - w_y R (w_y > 0 when rolling in +x)
+        let slip = p.velocity[0].x - p.omega[0].y * r;
         if slip_end.is_nan() && slip <= 0.0 {
             slip_end = prev.0 + (s.dem.time - prev.0) * prev.1 / (prev.1 - slip);
         }
         prev = (s.dem.time, slip);
         if n % every == 0 {
-            trace.push((s.dem.time, p.velocity[0].x, -p.omega[0].y * r));
+            trace.push((s.dem.time, p.velocity[0].x, p.omega[0].y * r));
         }
     }
     Ok(Sliding {
@@ -450,7 +477,7 @@ diameter = {d}
 count = {n}
 [particles]
 placement = "random"
-velocity_spread = 1.0
+velocity_spread = 0.5
 "#
     );
     let mut s = scenario(&text, &[])?;
@@ -523,7 +550,7 @@ diameter_range = [0.8e-3, 1.2e-3]
 count = {n}
 [particles]
 placement = "random"
-region = {{ lo = [-0.004, -0.004, -0.004], hi = [0.004, 0.004, 0.004] }}
+region = {{ lo = [-0.0055, -0.0055, -0.0055], hi = [0.0055, 0.0055, 0.0055] }}
 velocity_spread = 0.5
 "#
     );
@@ -559,7 +586,7 @@ pub fn validate_energy() -> Result<Validation> {
         title: "Elastic frictionless spheres in a periodic box at solid fraction 0.3".into(),
         ..Default::default()
     };
-    let g = elastic_gas(500, 100.0, 7)?;
+    let g = elastic_gas(1000, 100.0, 7)?;
     v.notes.push(format!(
         "{} particles, {:.1} collisions per particle, dt = t_c/50; largest deviation of the total energy along the run {:.2e}",
         g.particles, g.collisions_per_particle, g.max_energy_deviation
@@ -771,24 +798,78 @@ velocity = [-{h}, 0.0, 0.0]
         h = 0.5 * v
     );
     let mut s = scenario(&text, &[])?;
-    // approach (2 um gap), impact and rebound take about 2 um / v + a few contact times
-    let steps = ((4e-6 / v + 50.0 * s.derived["contact_time"]) / s.dem.settings.dt) as u64;
+    // as the reference: it bounced if, after touching, the gap passes the force cutoff
+    let tc = s.derived["contact_time"];
+    let steps = ((2e-6 / v + 100.0 * tc) / s.dem.settings.dt) as u64;
+    let mut touched = false;
     for _ in 0..steps {
         s.dem.step()?;
+        let p = &s.dem.particles;
+        let gap = (p.position[1] - p.position[0]).length() - p.radius[0] - p.radius[1];
+        touched |= gap < 0.0;
+        if touched && gap > 1e-5 {
+            return Ok(false);
+        }
     }
-    let p = &s.dem.particles;
-    let gap = (p.position[1] - p.position[0]).length() - p.radius[0] - p.radius[1];
-    Ok(gap < 1e-5)
+    Ok(true)
 }
 
-/// Rough critical sticking speed: the rebound energy e^2 m* v^2 / 2 must exceed the work
-/// A R*/(6 S_0) needed to pull the spheres apart from contact to infinity.
-pub fn cohesion_critical_speed_estimate(hamaker: f64, restitution: f64) -> f64 {
-    let (d, rho) = (1e-3, 2500.0);
-    let m_eff = 0.5 * rho * PI / 6.0 * d * d * d;
+/// Reference critical sticking speed of two equal spheres (d = 1 mm, rho = 2500 kg/m^3,
+/// k = 1000 N/m) with the van der Waals force of [`granflow_solid::VanDerWaals`], found by
+/// integrating the one-dimensional relative motion m* S'' = F(S, S') with classical RK4 at a
+/// time step 1/2000 of the contact time, independently of the DEM code, and bisecting on the
+/// impact speed.
+pub fn cohesion_critical_speed_reference(
+    hamaker: f64,
+    restitution: f64,
+    min_separation: f64,
+    cutoff: f64,
+) -> f64 {
+    let (d, rho, k) = (1e-3, 2500.0, 1000.0);
+    let m = 0.5 * rho * PI / 6.0 * d * d * d;
     let r_eff = 0.25 * d;
-    let w = hamaker * r_eff / (6.0 * 4e-10);
-    (2.0 * w / m_eff).sqrt() / restitution
+    let beta = granflow_solid::contact::damping_ratio_for_restitution(restitution);
+    let eta = 2.0 * beta * (m * k).sqrt();
+    // force along the separation S (positive pushes apart); S < 0 is overlap
+    let force = |s: f64, v: f64| {
+        let mut f = 0.0;
+        if s < 0.0 {
+            f += -k * s - eta * v;
+        }
+        if s <= cutoff {
+            let g = s.max(min_separation);
+            f -= hamaker * r_eff / (6.0 * g * g);
+        }
+        f
+    };
+    let tc = PI / (k / m - (eta / (2.0 * m)).powi(2)).sqrt();
+    let h = tc / 2000.0;
+    let sticks = |v0: f64| {
+        let (mut s, mut v) = (2e-6, -v0);
+        let mut t = 0.0;
+        let mut touched = false;
+        while t < 2e-6 / v0 + 100.0 * tc {
+            let a = |s: f64, v: f64| force(s, v) / m;
+            let (k1s, k1v) = (v, a(s, v));
+            let (k2s, k2v) = (v + 0.5 * h * k1v, a(s + 0.5 * h * k1s, v + 0.5 * h * k1v));
+            let (k3s, k3v) = (v + 0.5 * h * k2v, a(s + 0.5 * h * k2s, v + 0.5 * h * k2v));
+            let (k4s, k4v) = (v + h * k3v, a(s + h * k3s, v + h * k3v));
+            s += h / 6.0 * (k1s + 2.0 * k2s + 2.0 * k3s + k4s);
+            v += h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
+            t += h;
+            touched |= s < 0.0;
+            if touched && s > cutoff {
+                return false;
+            }
+        }
+        true
+    };
+    let (mut lo, mut hi): (f64, f64) = (1e-6, 1.0);
+    for _ in 0..40 {
+        let mid = (lo * hi).sqrt();
+        if sticks(mid) { lo = mid } else { hi = mid }
+    }
+    (lo * hi).sqrt()
 }
 
 pub fn validate_long_range() -> Result<Validation> {
@@ -824,7 +905,7 @@ pub fn validate_long_range() -> Result<Validation> {
         "energy balance: m v^2 + k q^2/r0 = k q^2/r_min",
     ));
     let a = 1e-19;
-    let vc = cohesion_critical_speed_estimate(a, 0.5);
+    let vc = cohesion_critical_speed_reference(a, 0.5, 4e-10, 1e-5);
     let mut lo = 0.05 * vc;
     let mut hi = 20.0 * vc;
     let stick_lo = cohesive_sticks(0.5 * vc, a)?;
@@ -838,18 +919,22 @@ pub fn validate_long_range() -> Result<Validation> {
         }
     }
     let measured = (lo * hi).sqrt();
-    v.notes.push(format!(
-        "van der Waals, A = {a:e} J, e = 0.5: critical speed measured {measured:.4e} m/s (bisection), estimate sqrt(2 A R*/(6 S0) / m*)/e = {vc:.4e} m/s"
+    v.checks.push(Check::relative(
+        "critical sticking speed, A = 1e-19 J, e = 0.5 [m/s]",
+        measured,
+        vc,
+        2e-2,
+        "the same force law integrated in 1D with RK4 (cohesion_critical_speed_reference)",
     ));
     v.checks.push(Check::absolute(
-        "cohesive pair at 0.5 x the critical-speed estimate sticks (1 = yes)",
+        "cohesive pair at 0.5 x the critical speed sticks (1 = yes)",
         stick_lo as u8 as f64,
         1.0,
         0.0,
         "cohesion: sticking below the critical speed",
     ));
     v.checks.push(Check::absolute(
-        "cohesive pair at 2 x the critical-speed estimate bounces (1 = yes)",
+        "cohesive pair at 2 x the critical speed bounces (1 = yes)",
         (!stick_hi) as u8 as f64,
         1.0,
         0.0,
@@ -900,6 +985,8 @@ friction = 0.3
 name = "glass"
 density = {rho}
 diameter = {d}
+[particles]
+allow_overlap = true
 [[particles.list]]
 position = [0.005, 0.005, {z}]
 velocity = [0.0, 0.0, {vz}]
@@ -1005,7 +1092,7 @@ pub fn poured_bed(
     duration: f64,
 ) -> Result<Bed> {
     let d = 2e-3;
-    let phi_pour = 0.15;
+    let phi_pour = if periodic_sides { 0.15 } else { 0.3 };
     let inlet_height = (n as f64 * PI / 6.0 * d * d * d / phi_pour / (width * width)).max(5.0 * d);
     let bed_est = n as f64 * PI / 6.0 * d * d * d / 0.6 / (width * width);
     let z0 = bed_est + 2.0 * d;
@@ -1105,7 +1192,7 @@ pub fn validate_bed() -> Result<Validation> {
         1e-2,
         "static equilibrium: with periodic sides the floor carries the whole weight",
     ));
-    let narrow = poured_bed(1200, 6.0 * d, false, 0.5, 0.35)?;
+    let narrow = poured_bed(1200, 6.0 * d, false, 0.5, 0.5)?;
     let fraction = narrow.floor_force / narrow.weight;
     let j = janssen_fraction(6.0 * d, narrow.bed_height, 0.5, 0.5);
     v.notes.push(format!(
@@ -1118,7 +1205,7 @@ pub fn validate_bed() -> Result<Validation> {
     ));
     v.checks.push(Check::absolute(
         "floor force / weight in a narrow box, below 0.95",
-        fraction.min(0.95),
+        fraction,
         0.0,
         0.95,
         "Janssen (1895): frictional side walls carry part of the weight",

@@ -131,6 +131,7 @@ fn run(
     out: Option<PathBuf>,
     set: &[String],
     restart: Option<PathBuf>,
+    threads: Option<usize>,
 ) -> Result<i32, granflow_core::Error> {
     let (text, dir) = if case_arg == "default" {
         (DEFAULT_CASE.to_string(), PathBuf::from("."))
@@ -162,7 +163,18 @@ fn run(
         restart,
         stop,
     };
-    let outcome = run_case(&case, &dir, &opts, &mut console)?;
+    // The whole run executes on a worker of the pool, so that the parallel passes of each step
+    // start without waking a thread from outside the pool (which costs tens of microseconds).
+    let threads = match (threads, case.run.threads) {
+        (Some(t), _) => t,
+        (None, t) if t > 0 && std::env::var_os("RAYON_NUM_THREADS").is_none() => t,
+        _ => 0,
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| granflow_core::Error::input("--threads", threads, e.to_string()))?;
+    let outcome = pool.install(|| run_case(&case, &dir, &opts, &mut console))?;
     eprintln!("wrote {}", out.join("summary.json").display());
     if let Some(c) = &outcome.checkpoint {
         eprintln!("checkpoint {}", c.display());
@@ -191,28 +203,26 @@ fn run(
 fn main() {
     let cli = Cli::parse();
     let code = match cli.command {
-        None => run("default", None, &[], None),
+        None => run("default", None, &[], None, None),
         Some(Command::Run {
             case,
             out,
             set,
             restart,
             threads,
-        }) => {
-            if let Some(t) = threads {
-                let _ = rayon::ThreadPoolBuilder::new()
-                    .num_threads(t)
-                    .build_global();
-            }
-            run(&case, out, &set, restart)
-        }
+        }) => run(&case, out, &set, restart, threads),
         Some(Command::Validate {
             name,
             all,
             list,
             report,
         }) => {
-            let r = validate::main(name.as_deref(), all, list, &report).context("validate");
+            let pool = rayon::ThreadPoolBuilder::new()
+                .build()
+                .expect("thread pool");
+            let r = pool
+                .install(|| validate::main(name.as_deref(), all, list, &report))
+                .context("validate");
             match r {
                 Ok(code) => Ok(code),
                 Err(e) => {

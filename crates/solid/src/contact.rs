@@ -24,8 +24,9 @@ use granflow_core::Vec3;
 /// The normal part of a contact law, monomorphised into the force loops (no dynamic dispatch).
 pub trait NormalLaw: Sync + Send + Copy {
     /// Normal force magnitude along n (N, positive = repulsive) and the tangential spring
-    /// stiffness (N/m) and damping (kg/s) at this overlap.
-    fn evaluate(&self, overlap: f64, v_n: f64, m_eff: f64, r_eff: f64) -> NormalResponse;
+    /// stiffness (N/m) and damping (kg/s) at this overlap; `sqrt_m_eff` = sqrt(m_eff) (kg^1/2),
+    /// passed in because the callers know it without a square root for equal masses.
+    fn evaluate(&self, overlap: f64, v_n: f64, sqrt_m_eff: f64, r_eff: f64) -> NormalResponse;
 
     /// Elastic energy stored at this overlap, J.
     fn elastic_energy(&self, overlap: f64, r_eff: f64) -> f64;
@@ -69,15 +70,40 @@ pub struct LinearSpringDashpot {
     pub tangential_stiffness_ratio: f64,
     /// eta_t / eta_n
     pub tangential_damping_ratio: f64,
+    /// 2 beta sqrt(k) for restitution damping (0 otherwise), kg^1/2 / s
+    eta_scale: f64,
 }
 
 impl LinearSpringDashpot {
+    pub fn new(
+        stiffness: f64,
+        damping: LinearDamping,
+        tangential_stiffness_ratio: f64,
+        tangential_damping_ratio: f64,
+    ) -> Self {
+        let eta_scale = match damping {
+            LinearDamping::Restitution { beta, .. } => 2.0 * beta * stiffness.sqrt(),
+            LinearDamping::Coefficient(_) => 0.0,
+        };
+        LinearSpringDashpot {
+            stiffness,
+            damping,
+            tangential_stiffness_ratio,
+            tangential_damping_ratio,
+            eta_scale,
+        }
+    }
+
     /// eta for a pair of effective mass `m_eff`, kg/s.
-    #[inline(always)]
     pub fn eta(&self, m_eff: f64) -> f64 {
+        self.eta_sqrt(m_eff.sqrt())
+    }
+
+    #[inline(always)]
+    fn eta_sqrt(&self, sqrt_m_eff: f64) -> f64 {
         match self.damping {
             LinearDamping::Coefficient(eta) => eta,
-            LinearDamping::Restitution { beta, .. } => 2.0 * beta * (m_eff * self.stiffness).sqrt(),
+            LinearDamping::Restitution { .. } => self.eta_scale * sqrt_m_eff,
         }
     }
 
@@ -99,8 +125,8 @@ impl LinearSpringDashpot {
 
 impl NormalLaw for LinearSpringDashpot {
     #[inline(always)]
-    fn evaluate(&self, overlap: f64, v_n: f64, m_eff: f64, _r_eff: f64) -> NormalResponse {
-        let eta = self.eta(m_eff);
+    fn evaluate(&self, overlap: f64, v_n: f64, sqrt_m_eff: f64, _r_eff: f64) -> NormalResponse {
+        let eta = self.eta_sqrt(sqrt_m_eff);
         NormalResponse {
             force: self.stiffness * overlap - eta * v_n,
             tangential_stiffness: self.tangential_stiffness_ratio * self.stiffness,
@@ -156,19 +182,20 @@ impl Hertz {
 
 impl NormalLaw for Hertz {
     #[inline(always)]
-    fn evaluate(&self, overlap: f64, v_n: f64, m_eff: f64, r_eff: f64) -> NormalResponse {
+    fn evaluate(&self, overlap: f64, v_n: f64, sqrt_m_eff: f64, r_eff: f64) -> NormalResponse {
         let root = (r_eff * overlap).sqrt();
         let s_n = 2.0 * self.effective_modulus * root;
         let k_t = 8.0 * self.effective_shear_modulus * root;
         const TWO_SQRT_FIVE_SIXTHS: f64 = 1.825_741_858_350_553_7;
-        let eta = TWO_SQRT_FIVE_SIXTHS * self.beta * (s_n * m_eff).sqrt();
+        let eta = TWO_SQRT_FIVE_SIXTHS * self.beta * s_n.sqrt() * sqrt_m_eff;
         NormalResponse {
             force: 4.0 / 3.0 * self.effective_modulus * root * overlap - eta * v_n,
             tangential_stiffness: k_t,
             tangential_damping: self.tangential_damping_ratio
                 * TWO_SQRT_FIVE_SIXTHS
                 * self.beta
-                * (k_t * m_eff).sqrt(),
+                * k_t.sqrt()
+                * sqrt_m_eff,
         }
     }
 
@@ -193,8 +220,8 @@ pub struct ContactKinematics {
     pub overlap: f64,
     /// velocity of a's contact point relative to b's, m/s
     pub relative_velocity: Vec3,
-    /// kg
-    pub m_eff: f64,
+    /// sqrt(m_eff), kg^1/2
+    pub sqrt_m_eff: f64,
     /// m
     pub r_eff: f64,
 }
@@ -210,7 +237,7 @@ pub fn contact_force<L: NormalLaw>(
 ) -> (Vec3, Vec3) {
     let n = c.normal;
     let v_n = c.relative_velocity.dot(n);
-    let resp = law.evaluate(c.overlap, v_n, c.m_eff, c.r_eff);
+    let resp = law.evaluate(c.overlap, v_n, c.sqrt_m_eff, c.r_eff);
     let f_normal = resp.force * n;
     if friction <= 0.0 {
         return (f_normal, Vec3::ZERO);
@@ -246,15 +273,15 @@ mod tests {
     #[test]
     fn restitution_damping_matches_peer_parameters() {
         let m = 2500.0 * std::f64::consts::PI / 6.0 * 1e-9;
-        let law = LinearSpringDashpot {
-            stiffness: 1000.0,
-            damping: LinearDamping::Restitution {
+        let law = LinearSpringDashpot::new(
+            1000.0,
+            LinearDamping::Restitution {
                 restitution: 0.9,
                 beta: damping_ratio_for_restitution(0.9),
             },
-            tangential_stiffness_ratio: 2.0 / 7.0,
-            tangential_damping_ratio: 0.5,
-        };
+            2.0 / 7.0,
+            0.5,
+        );
         let gamma = law.eta(m / 2.0) / (m / 2.0);
         assert!((gamma - 2620.351748).abs() < 1e-5, "{gamma}");
         let tc = law.contact_time(m / 2.0).unwrap();

@@ -17,6 +17,7 @@ use crate::particles::Particles;
 use crate::walls::PlaneWall;
 use granflow_core::{Domain, Error, Result, Vec3};
 use rayon::prelude::*;
+use std::time::Instant;
 
 /// Particles per task in the per-particle passes; fixed so that sums do not depend on threads.
 pub const PASS_CHUNK: usize = 4096;
@@ -52,11 +53,34 @@ pub struct ContactStats {
     pub max_overlap_ratio: f64,
 }
 
+/// Wall time spent in each phase of the step, s (rapier-style counters, always on).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StepTimers {
+    /// half-kick, drift and the state checks
+    pub integrate: f64,
+    /// Verlet list and wall candidate rebuilds
+    pub neighbours: f64,
+    /// particle pairs
+    pub pairs: f64,
+    /// summing the pair buffers, gravity, walls
+    pub walls: f64,
+}
+
 #[derive(Debug, Clone, Default)]
 struct BlockBuffer {
     lo: usize,
     force: Vec<Vec3>,
     torque: Vec<Vec3>,
+}
+
+/// The particles that may touch one wall before the next list rebuild, with their contact
+/// history (sorted by particle slot).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct WallContacts {
+    pub candidates: Vec<u32>,
+    /// tangential spring, m
+    pub shear: Vec<Vec3>,
+    pub touching: Vec<bool>,
 }
 
 /// The whole particle system and its stepper.
@@ -65,14 +89,14 @@ pub struct Dem {
     pub settings: DemSettings,
     pub particles: Particles,
     pub walls: Vec<PlaneWall>,
-    /// tangential spring of each particle against each wall, index i * max(walls, 1) + w, m
-    pub wall_shear: Vec<Vec3>,
-    pub wall_touching: Vec<bool>,
+    /// per wall: candidates and their contact history
+    pub wall_contacts: Vec<WallContacts>,
     pub list: NeighbourList,
     /// s
     pub time: f64,
     pub steps: u64,
     pub stats: ContactStats,
+    pub timers: StepTimers,
     /// force the particles exert on each wall at the last evaluation, N
     pub wall_force: Vec<Vec3>,
     blocks: Vec<BlockBuffer>,
@@ -80,24 +104,22 @@ pub struct Dem {
 
 impl Dem {
     pub fn new(settings: DemSettings, particles: Particles, walls: Vec<PlaneWall>) -> Self {
-        let slots = walls.len().max(1);
-        let n = particles.len();
         Dem {
             list: NeighbourList::new(settings.skin),
             settings,
-            wall_shear: vec![Vec3::ZERO; n * slots],
-            wall_touching: vec![false; n * slots],
+            wall_contacts: vec![WallContacts::default(); walls.len()],
             wall_force: vec![Vec3::ZERO; walls.len()],
             particles,
             walls,
             time: 0.0,
             steps: 0,
             stats: ContactStats::default(),
+            timers: StepTimers::default(),
             blocks: Vec::new(),
         }
     }
 
-    /// Adds particles (pouring); their wall history starts empty. The list is rebuilt next step.
+    /// Adds particles (pouring). The lists are rebuilt before the next force evaluation.
     pub fn append(&mut self, more: &Particles) {
         let p = &mut self.particles;
         p.id.extend_from_slice(&more.id);
@@ -109,11 +131,11 @@ impl Dem {
         p.radius.extend_from_slice(&more.radius);
         p.mass.extend_from_slice(&more.mass);
         p.inertia.extend_from_slice(&more.inertia);
+        p.inv_mass.extend_from_slice(&more.inv_mass);
+        p.inv_inertia.extend_from_slice(&more.inv_inertia);
+        p.sqrt_mass.extend_from_slice(&more.sqrt_mass);
         p.charge.extend_from_slice(&more.charge);
         p.species.extend_from_slice(&more.species);
-        let slots = self.walls.len().max(1);
-        self.wall_shear.resize(p.len() * slots, Vec3::ZERO);
-        self.wall_touching.resize(p.len() * slots, false);
         // keep the old rows, give the new particles empty rows; rebuilt before the next forces
         let last = *self.list.offsets.last().unwrap_or(&0);
         if self.list.offsets.is_empty() {
@@ -123,14 +145,22 @@ impl Dem {
         self.list.reference.clear();
     }
 
-    /// Forces at the current state; call once before the first step (and after appending).
+    /// Forces at the current state; call once before the first step.
     pub fn initialize(&mut self) -> Result<()> {
-        self.check_state()?;
-        self.rebuild_list();
+        let domain = self.settings.domain;
+        let margin = self.escape_margin();
+        let p = &self.particles;
+        if let Some(i) =
+            (0..p.len()).find(|&i| !inside(&domain, margin, p.position[i], p.velocity[i]))
+        {
+            return Err(self.escape_error(i));
+        }
+        self.rebuild_lists();
         self.compute_forces()
     }
 
-    fn rebuild_list(&mut self) {
+    fn rebuild_lists(&mut self) {
+        let t0 = Instant::now();
         let p = &self.particles;
         self.list.build(
             &self.settings.domain,
@@ -139,118 +169,166 @@ impl Dem {
             &p.charge,
             &self.settings.long_range,
         );
+        // wall candidates: particles that can reach the wall before the list is rebuilt
+        let reach = self.settings.skin
+            + self
+                .settings
+                .long_range
+                .van_der_waals
+                .map_or(0.0, |v| v.cutoff);
+        for (wall, wc) in self.walls.iter().zip(self.wall_contacts.iter_mut()) {
+            let excursion = 2.0 * wall.motion.max_excursion();
+            let point = wall.point_at(self.time);
+            let mut cand = Vec::new();
+            let mut shear = Vec::new();
+            let mut touching = Vec::new();
+            let mut k = 0;
+            for i in 0..p.len() {
+                let dist = (p.position[i] - point).dot(wall.normal);
+                if dist < p.radius[i] + reach + excursion {
+                    while k < wc.candidates.len() && (wc.candidates[k] as usize) < i {
+                        k += 1;
+                    }
+                    let old = k < wc.candidates.len() && wc.candidates[k] as usize == i;
+                    cand.push(i as u32);
+                    shear.push(if old { wc.shear[k] } else { Vec3::ZERO });
+                    touching.push(old && wc.touching[k]);
+                }
+            }
+            *wc = WallContacts {
+                candidates: cand,
+                shear,
+                touching,
+            };
+        }
+        self.timers.neighbours += t0.elapsed().as_secs_f64();
     }
 
     /// One velocity-Verlet step of dt.
     pub fn step(&mut self) -> Result<()> {
+        let t0 = Instant::now();
         let dt = self.settings.dt;
         let half = 0.5 * dt;
         let domain = self.settings.domain;
-        {
-            let p = &mut self.particles;
-            (
-                p.position.par_iter_mut(),
-                p.velocity.par_iter_mut(),
-                p.omega.par_iter_mut(),
-                p.force.par_iter(),
-                p.torque.par_iter(),
-                p.mass.par_iter(),
-                p.inertia.par_iter(),
-            )
-                .into_par_iter()
-                .with_min_len(PASS_CHUNK)
-                .for_each(|(x, v, w, f, t, m, inertia)| {
-                    *v += (half / m) * *f;
-                    *w += (half / inertia) * *t;
-                    *x = domain.wrap(*x + dt * *v);
-                });
-        }
-        self.time = (self.steps + 1) as f64 * dt;
-        self.steps += 1;
-        self.check_state()?;
-        if self.list.needs_rebuild(&domain, &self.particles.position) {
-            self.rebuild_list();
-        }
-        self.compute_forces()?;
+        let margin = self.escape_margin();
+        let limit = 0.25 * self.list.skin * self.list.skin;
+        let valid_list = self.list.reference.len() == self.particles.len();
         let p = &mut self.particles;
-        (
-            p.velocity.par_iter_mut(),
-            p.omega.par_iter_mut(),
-            p.force.par_iter(),
-            p.torque.par_iter(),
-            p.mass.par_iter(),
-            p.inertia.par_iter(),
+        let reference = &self.list.reference;
+        let n = p.len();
+        // kick, drift, and per chunk: first bad particle, whether the list is stale
+        let checks: Vec<(Option<usize>, bool)> = (
+            p.position.par_chunks_mut(PASS_CHUNK),
+            p.velocity.par_chunks_mut(PASS_CHUNK),
+            p.omega.par_chunks_mut(PASS_CHUNK),
         )
             .into_par_iter()
-            .with_min_len(PASS_CHUNK)
-            .for_each(|(v, w, f, t, m, inertia)| {
-                *v += (half / m) * *f;
-                *w += (half / inertia) * *t;
+            .enumerate()
+            .map(|(c, (x, v, w))| {
+                let lo = c * PASS_CHUNK;
+                let f = &p.force[lo..lo + x.len()];
+                let t = &p.torque[lo..lo + x.len()];
+                let inv_m = &p.inv_mass[lo..lo + x.len()];
+                let inv_i = &p.inv_inertia[lo..lo + x.len()];
+                let mut bad = None;
+                let mut stale = !valid_list;
+                for o in 0..x.len() {
+                    v[o] += (half * inv_m[o]) * f[o];
+                    w[o] += (half * inv_i[o]) * t[o];
+                    x[o] = domain.wrap(x[o] + dt * v[o]);
+                    if bad.is_none() && !inside(&domain, margin, x[o], v[o]) {
+                        bad = Some(lo + o);
+                    }
+                    if valid_list && !stale {
+                        stale = domain.separation(x[o], reference[lo + o]).length_squared() > limit;
+                    }
+                }
+                (bad, stale)
+            })
+            .collect();
+        self.time = (self.steps + 1) as f64 * dt;
+        self.steps += 1;
+        self.timers.integrate += t0.elapsed().as_secs_f64();
+        if let Some(i) = checks.iter().find_map(|c| c.0) {
+            return Err(self.escape_error(i));
+        }
+        if n > 0 && checks.iter().any(|c| c.1) {
+            self.rebuild_lists();
+        }
+        self.compute_forces()?;
+        let t1 = Instant::now();
+        let p = &mut self.particles;
+        (
+            p.velocity.par_chunks_mut(PASS_CHUNK),
+            p.omega.par_chunks_mut(PASS_CHUNK),
+        )
+            .into_par_iter()
+            .enumerate()
+            .for_each(|(c, (v, w))| {
+                let lo = c * PASS_CHUNK;
+                let f = &p.force[lo..lo + v.len()];
+                let t = &p.torque[lo..lo + v.len()];
+                let inv_m = &p.inv_mass[lo..lo + v.len()];
+                let inv_i = &p.inv_inertia[lo..lo + v.len()];
+                for o in 0..v.len() {
+                    v[o] += (half * inv_m[o]) * f[o];
+                    w[o] += (half * inv_i[o]) * t[o];
+                }
             });
+        self.timers.integrate += t1.elapsed().as_secs_f64();
         Ok(())
     }
 
-    /// Stops on NaN and on particles outside the box (beyond the walls' reach).
-    fn check_state(&self) -> Result<()> {
-        let domain = self.settings.domain;
-        let p = &self.particles;
-        let margin = self
-            .walls
+    /// How far outside the box a particle may be before it counts as escaped, m.
+    fn escape_margin(&self) -> f64 {
+        self.walls
             .iter()
             .map(|w| w.motion.max_excursion())
             .fold(0.0, f64::max)
-            + p.max_radius();
-        let bad = p
-            .position
-            .par_iter()
-            .zip(p.velocity.par_iter())
-            .with_min_len(PASS_CHUNK)
-            .position_first(|(x, v)| {
-                if !(x.is_finite() && v.is_finite()) {
-                    return true;
-                }
-                (0..3).any(|k| {
-                    !domain.periodic[k]
-                        && (x[k] < domain.lo[k] - margin || x[k] > domain.hi[k] + margin)
-                })
-            });
-        if let Some(i) = bad {
-            let x = p.position[i];
-            let v = p.velocity[i];
-            let what = if x.is_finite() && v.is_finite() {
-                "particle left the domain"
-            } else {
-                "non-finite position or velocity (NaN)"
-            };
-            return Err(Error::unstable(
-                what,
-                format!(
-                    "particle id {} at ({:.6e}, {:.6e}, {:.6e}) m with velocity ({:.3e}, {:.3e}, {:.3e}) m/s, step {}, t = {:.6e} s; domain [{:?}, {:?}]",
-                    p.id[i],
-                    x.x,
-                    x.y,
-                    x.z,
-                    v.x,
-                    v.y,
-                    v.z,
-                    self.steps,
-                    self.time,
-                    domain.lo.to_array(),
-                    domain.hi.to_array()
-                ),
-            ));
-        }
-        Ok(())
+            + self.particles.max_radius()
+    }
+
+    fn escape_error(&self, i: usize) -> Error {
+        let domain = self.settings.domain;
+        let p = &self.particles;
+        let x = p.position[i];
+        let v = p.velocity[i];
+        let what = if x.is_finite() && v.is_finite() {
+            "particle left the domain"
+        } else {
+            "non-finite position or velocity (NaN)"
+        };
+        Error::unstable(
+            what,
+            format!(
+                "particle id {} at ({:.6e}, {:.6e}, {:.6e}) m with velocity ({:.3e}, {:.3e}, {:.3e}) m/s, step {}, t = {:.6e} s; domain {:?} to {:?} m",
+                p.id[i],
+                x.x,
+                x.y,
+                x.z,
+                v.x,
+                v.y,
+                v.z,
+                self.steps,
+                self.time,
+                domain.lo.to_array(),
+                domain.hi.to_array()
+            ),
+        )
     }
 
     fn compute_forces(&mut self) -> Result<()> {
-        match self.settings.contact {
-            ContactModel::Linear(law) => self.compute_forces_with(law),
-            ContactModel::Hertz(law) => self.compute_forces_with(law),
+        let periodic = self.settings.domain.any_periodic();
+        match (self.settings.contact, periodic) {
+            (ContactModel::Linear(law), false) => self.compute_forces_with::<_, false>(law),
+            (ContactModel::Linear(law), true) => self.compute_forces_with::<_, true>(law),
+            (ContactModel::Hertz(law), false) => self.compute_forces_with::<_, false>(law),
+            (ContactModel::Hertz(law), true) => self.compute_forces_with::<_, true>(law),
         }
     }
 
-    fn compute_forces_with<L: NormalLaw>(&mut self, law: L) -> Result<()> {
+    fn compute_forces_with<L: NormalLaw, const PERIODIC: bool>(&mut self, law: L) -> Result<()> {
+        let t0 = Instant::now();
         let n = self.particles.len();
         let threads = rayon::current_num_threads().max(1);
         let blocks = threads.min(n.max(1));
@@ -293,9 +371,9 @@ impl Dem {
                 let base = offsets[lo] as usize;
                 let mut top = hi;
                 for i in lo..hi {
-                    let r = offsets[i] as usize..offsets[i + 1] as usize;
-                    if !r.is_empty() {
-                        top = top.max(neighbours[r.end - 1] as usize + 1);
+                    let (a, z) = (offsets[i] as usize, offsets[i + 1] as usize);
+                    if z > a {
+                        top = top.max(neighbours[z - 1] as usize + 1);
                     }
                 }
                 buf.lo = lo;
@@ -304,51 +382,63 @@ impl Dem {
                 buf.torque.clear();
                 buf.torque.resize(top - lo, Vec3::ZERO);
                 let mut stats = ContactStats::default();
+                let position = &p.position[..];
+                let radius = &p.radius[..];
                 for i in lo..hi {
-                    let xi = p.position[i];
-                    let vi = p.velocity[i];
-                    let wi = p.omega[i];
-                    let ri = p.radius[i];
-                    let mi = p.mass[i];
+                    let xi = position[i];
+                    let ri = radius[i];
                     let mut fi = Vec3::ZERO;
                     let mut ti = Vec3::ZERO;
-                    for e in offsets[i] as usize..offsets[i + 1] as usize {
-                        let j = neighbours[e] as usize;
-                        let k = e - base;
-                        let d = domain.separation(xi, p.position[j]);
+                    let (a, z) = (offsets[i] as usize, offsets[i + 1] as usize);
+                    for (e, &j) in neighbours[a..z].iter().enumerate() {
+                        let j = j as usize;
+                        let k = a + e - base;
+                        let d = if PERIODIC {
+                            domain.separation(xi, position[j])
+                        } else {
+                            xi - position[j]
+                        };
                         let r2 = d.length_squared();
-                        let rj = p.radius[j];
+                        let rj = radius[j];
                         let rsum = ri + rj;
                         let mut f = Vec3::ZERO;
-                        let in_contact = r2 < rsum * rsum;
-                        if in_contact {
+                        if r2 < rsum * rsum {
                             let r = r2.sqrt();
-                            let normal = d / r;
+                            let normal = d * (1.0 / r);
                             let overlap = rsum - r;
                             let arm_i = ri - 0.5 * overlap;
                             let arm_j = rj - 0.5 * overlap;
-                            let mj = p.mass[j];
+                            let (mi, mj) = (p.mass[i], p.mass[j]);
+                            let sqrt_m_eff = if mi == mj {
+                                p.sqrt_mass[i] * std::f64::consts::FRAC_1_SQRT_2
+                            } else {
+                                (mi * mj / (mi + mj)).sqrt()
+                            };
                             let kin = ContactKinematics {
                                 normal,
                                 overlap,
-                                relative_velocity: vi
+                                relative_velocity: p.velocity[i]
                                     - p.velocity[j]
-                                    - (arm_i * wi + arm_j * p.omega[j]).cross(normal),
-                                m_eff: mi * mj / (mi + mj),
+                                    - (arm_i * p.omega[i] + arm_j * p.omega[j]).cross(normal),
+                                sqrt_m_eff,
                                 r_eff: ri * rj / rsum,
                             };
                             let (fc, ft) = contact_force(&law, friction, &kin, &mut shear[k], dt);
                             f = fc;
-                            let tn = normal.cross(ft);
-                            ti -= arm_i * tn;
-                            buf.torque[j - lo] -= arm_j * tn;
+                            if ft != Vec3::ZERO {
+                                let tn = normal.cross(ft);
+                                ti -= arm_i * tn;
+                                buf.torque[j - lo] -= arm_j * tn;
+                            }
                             if !touching[k] {
                                 touching[k] = true;
                                 stats.collisions += 1;
                             }
                             stats.contacts += 1;
-                            stats.max_overlap_ratio =
-                                stats.max_overlap_ratio.max(overlap / ri.min(rj));
+                            let rmin = ri.min(rj);
+                            if overlap > stats.max_overlap_ratio * rmin {
+                                stats.max_overlap_ratio = overlap / rmin;
+                            }
                         } else if touching[k] {
                             touching[k] = false;
                             shear[k] = Vec3::ZERO;
@@ -363,8 +453,10 @@ impl Dem {
                                 f -= (mag / r) * d;
                             }
                         }
-                        fi += f;
-                        buf.force[j - lo] -= f;
+                        if f != Vec3::ZERO {
+                            fi += f;
+                            buf.force[j - lo] -= f;
+                        }
                     }
                     buf.force[i - lo] += fi;
                     buf.torque[i - lo] += ti;
@@ -373,6 +465,8 @@ impl Dem {
             })
             .collect();
         drop(shear_touch);
+        let t1 = Instant::now();
+        self.timers.pairs += (t1 - t0).as_secs_f64();
 
         let mut stats = ContactStats {
             collisions: self.stats.collisions,
@@ -384,93 +478,84 @@ impl Dem {
             stats.max_overlap_ratio = stats.max_overlap_ratio.max(s.max_overlap_ratio);
         }
 
-        // Sum the block buffers in block order, add gravity and walls.
+        // Sum the block buffers in block order and add gravity.
         let blocks = &self.blocks;
         let gravity = settings.gravity;
-        let walls = &self.walls;
-        let nw = walls.len();
-        let slots = nw.max(1);
-        let t = self.time;
-        let wall_state: Vec<(Vec3, Vec3)> = walls
-            .iter()
-            .map(|w| (w.point_at(t), w.motion.velocity(t)))
-            .collect();
-        let wall_friction: Vec<f64> = walls.iter().map(|w| w.friction).collect();
-        let vdw = long_range.van_der_waals;
         let p = &mut self.particles;
-        let chunk_results: Vec<(Vec<Vec3>, usize, f64)> = (
+        (
             p.force.par_chunks_mut(PASS_CHUNK),
             p.torque.par_chunks_mut(PASS_CHUNK),
-            self.wall_shear.par_chunks_mut(PASS_CHUNK * slots),
-            self.wall_touching.par_chunks_mut(PASS_CHUNK * slots),
         )
             .into_par_iter()
             .enumerate()
-            .map(|(c, (force, torque, wshear, wtouch))| {
-                let mut reaction = vec![Vec3::ZERO; nw];
-                let mut wall_contacts = 0usize;
-                let mut max_ratio: f64 = 0.0;
-                for (o, (fo, to)) in force.iter_mut().zip(torque.iter_mut()).enumerate() {
-                    let i = c * PASS_CHUNK + o;
-                    let mut f = p.mass[i] * gravity;
-                    let mut tq = Vec3::ZERO;
-                    for b in blocks {
-                        if i >= b.lo && i < b.lo + b.force.len() {
-                            f += b.force[i - b.lo];
-                            tq += b.torque[i - b.lo];
-                        }
-                    }
-                    let x = p.position[i];
-                    let radius = p.radius[i];
-                    for (w, wall) in walls.iter().enumerate() {
-                        let (point, wall_velocity) = wall_state[w];
-                        let dist = (x - point).dot(wall.normal);
-                        let slot = o * slots + w;
-                        let mut fw = Vec3::ZERO;
-                        if dist < radius {
-                            let overlap = radius - dist;
-                            let arm = radius - 0.5 * overlap;
-                            let normal = wall.normal;
-                            let kin = ContactKinematics {
-                                normal,
-                                overlap,
-                                relative_velocity: p.velocity[i]
-                                    - wall_velocity
-                                    - (arm * p.omega[i]).cross(normal),
-                                m_eff: p.mass[i],
-                                r_eff: radius,
-                            };
-                            let (fc, ft) =
-                                contact_force(&law, wall_friction[w], &kin, &mut wshear[slot], dt);
-                            fw = fc;
-                            tq -= arm * normal.cross(ft);
-                            wtouch[slot] = true;
-                            wall_contacts += 1;
-                            max_ratio = max_ratio.max(overlap / radius);
-                        } else if wtouch[slot] {
-                            wtouch[slot] = false;
-                            wshear[slot] = Vec3::ZERO;
-                        }
-                        if let Some(v) = vdw {
-                            fw -= v.magnitude(dist - radius, radius) * wall.normal;
-                        }
-                        f += fw;
-                        reaction[w] -= fw;
-                    }
-                    *fo = f;
-                    *to = tq;
+            .for_each(|(c, (force, torque))| {
+                let lo = c * PASS_CHUNK;
+                let hi = lo + force.len();
+                let m = &p.mass[lo..hi];
+                for o in 0..force.len() {
+                    force[o] = m[o] * gravity;
+                    torque[o] = Vec3::ZERO;
                 }
-                (reaction, wall_contacts, max_ratio)
-            })
-            .collect();
-        self.wall_force.iter_mut().for_each(|f| *f = Vec3::ZERO);
-        for (reaction, wc, ratio) in chunk_results {
-            for (acc, r) in self.wall_force.iter_mut().zip(reaction) {
-                *acc += r;
+                for b in blocks {
+                    let (a, z) = (lo.max(b.lo), hi.min(b.lo + b.force.len()));
+                    for i in a..z {
+                        force[i - lo] += b.force[i - b.lo];
+                        torque[i - lo] += b.torque[i - b.lo];
+                    }
+                }
+            });
+
+        // Walls: only the candidates found at the last rebuild, in slot order.
+        let t = self.time;
+        let vdw = long_range.van_der_waals;
+        for ((wall, wc), reaction) in self
+            .walls
+            .iter()
+            .zip(self.wall_contacts.iter_mut())
+            .zip(self.wall_force.iter_mut())
+        {
+            let point = wall.point_at(t);
+            let wall_velocity = wall.motion.velocity(t);
+            let normal = wall.normal;
+            let mut total = Vec3::ZERO;
+            for (k, &i) in wc.candidates.iter().enumerate() {
+                let i = i as usize;
+                let radius = p.radius[i];
+                let dist = (p.position[i] - point).dot(normal);
+                let mut fw = Vec3::ZERO;
+                if dist < radius {
+                    let overlap = radius - dist;
+                    let arm = radius - 0.5 * overlap;
+                    let kin = ContactKinematics {
+                        normal,
+                        overlap,
+                        relative_velocity: p.velocity[i]
+                            - wall_velocity
+                            - (arm * p.omega[i]).cross(normal),
+                        sqrt_m_eff: p.sqrt_mass[i],
+                        r_eff: radius,
+                    };
+                    let (fc, ft) = contact_force(&law, wall.friction, &kin, &mut wc.shear[k], dt);
+                    fw = fc;
+                    p.torque[i] -= arm * normal.cross(ft);
+                    wc.touching[k] = true;
+                    stats.wall_contacts += 1;
+                    if overlap > stats.max_overlap_ratio * radius {
+                        stats.max_overlap_ratio = overlap / radius;
+                    }
+                } else if wc.touching[k] {
+                    wc.touching[k] = false;
+                    wc.shear[k] = Vec3::ZERO;
+                }
+                if let Some(v) = vdw {
+                    fw -= v.magnitude(dist - radius, radius) * normal;
+                }
+                p.force[i] += fw;
+                total -= fw;
             }
-            stats.wall_contacts += wc;
-            stats.max_overlap_ratio = stats.max_overlap_ratio.max(ratio);
+            *reaction = total;
         }
+        self.timers.walls += t1.elapsed().as_secs_f64();
         self.stats = stats;
         if stats.max_overlap_ratio > settings.max_overlap {
             return Err(self.overlap_error());
@@ -488,6 +573,20 @@ impl Dem {
             ),
         )
     }
+}
+
+/// Whether a particle is finite and inside the box (on non-periodic axes, within `margin`).
+#[inline(always)]
+fn inside(domain: &Domain, margin: f64, x: Vec3, v: Vec3) -> bool {
+    if !(x.is_finite() && v.is_finite()) {
+        return false;
+    }
+    for k in 0..3 {
+        if !domain.periodic[k] && (x[k] < domain.lo[k] - margin || x[k] > domain.hi[k] + margin) {
+            return false;
+        }
+    }
+    true
 }
 
 /// Per-block mutable pieces of the entry arrays.

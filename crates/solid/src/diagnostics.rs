@@ -86,7 +86,7 @@ pub fn energies(dem: &Dem) -> Energies {
 }
 
 fn tangential_stiffness<L: NormalLaw>(law: &L, overlap: f64, r_eff: f64, m_eff: f64) -> f64 {
-    law.evaluate(overlap, 0.0, m_eff, r_eff)
+    law.evaluate(overlap, 0.0, m_eff.sqrt(), r_eff)
         .tangential_stiffness
 }
 
@@ -96,8 +96,6 @@ fn pair_energies<L: NormalLaw>(dem: &Dem, law: &L) -> (f64, f64) {
     let domain = dem.settings.domain;
     let lr = dem.settings.long_range;
     let n = p.len();
-    let nw = dem.walls.len();
-    let slots = nw.max(1);
     let mut elastic = chunked_sum(n, |i| {
         let mut e = 0.0;
         for k in list.row(i) {
@@ -115,20 +113,19 @@ fn pair_energies<L: NormalLaw>(dem: &Dem, law: &L) -> (f64, f64) {
         }
         e
     });
-    elastic += chunked_sum(n, |i| {
-        let mut e = 0.0;
-        for (w, wall) in dem.walls.iter().enumerate() {
-            let dist = (p.position[i] - wall.point_at(dem.time)).dot(wall.normal);
-            let overlap = p.radius[i] - dist;
+    for (wall, wc) in dem.walls.iter().zip(&dem.wall_contacts) {
+        let point = wall.point_at(dem.time);
+        for (k, &i) in wc.candidates.iter().enumerate() {
+            let i = i as usize;
+            let overlap = p.radius[i] - (p.position[i] - point).dot(wall.normal);
             if overlap > 0.0 {
-                e += law.elastic_energy(overlap, p.radius[i]);
-                e += 0.5
+                elastic += law.elastic_energy(overlap, p.radius[i]);
+                elastic += 0.5
                     * tangential_stiffness(law, overlap, p.radius[i], p.mass[i])
-                    * dem.wall_shear[i * slots + w].length_squared();
+                    * wc.shear[k].length_squared();
             }
         }
-        e
-    });
+    }
     let long = if lr.is_active() {
         chunked_sum(n, |i| {
             let mut e = 0.0;

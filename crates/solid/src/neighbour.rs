@@ -177,10 +177,10 @@ impl NeighbourList {
     pub fn interaction_range(radius: &[f64], charge: &[f64], long_range: &LongRange) -> f64 {
         let rmax = radius.iter().copied().fold(0.0, f64::max);
         let mut range = 2.0 * rmax + long_range.reach(2.0 * rmax);
-        if let Some(c) = long_range.coulomb {
-            if charge.iter().any(|&q| q != 0.0) {
-                range = range.max(c.cutoff);
-            }
+        if let Some(c) = long_range.coulomb
+            && charge.iter().any(|&q| q != 0.0)
+        {
+            range = range.max(c.cutoff);
         }
         range
     }
@@ -226,10 +226,11 @@ impl NeighbourList {
                             }
                             let rsum = radius[i] + radius[j];
                             let mut cut = rsum + vdw_reach;
-                            if let Some(rc) = coulomb_cut {
-                                if charge[i] != 0.0 && charge[j] != 0.0 {
-                                    cut = cut.max(rc);
-                                }
+                            if let Some(rc) = coulomb_cut
+                                && charge[i] != 0.0
+                                && charge[j] != 0.0
+                            {
+                                cut = cut.max(rc);
                             }
                             cut += skin;
                             if domain.separation(p, positions[j]).length_squared() < cut * cut {
@@ -291,14 +292,16 @@ impl NeighbourList {
     }
 }
 
-/// Splits per-entry arrays into row-aligned pieces of `rows` particles:
-/// (first row, end row, shear piece, touching piece, first entry).
+/// A row-aligned piece of the per-entry arrays: first row, end row, the two pieces, first entry.
+pub(crate) type RowPiece<'a, A, B> = (usize, usize, &'a mut [A], &'a mut [B], usize);
+
+/// Splits per-entry arrays into row-aligned pieces of `rows` particles.
 pub(crate) fn split_rows<'a, A, B>(
     offsets: &[u32],
     mut a: &'a mut [A],
     mut b: &'a mut [B],
     rows: usize,
-) -> Vec<(usize, usize, &'a mut [A], &'a mut [B], usize)> {
+) -> Vec<RowPiece<'a, A, B>> {
     let n = offsets.len() - 1;
     let mut out = Vec::with_capacity(n.div_ceil(rows.max(1)));
     let mut lo = 0;

@@ -25,6 +25,12 @@ pub struct Particles {
     pub mass: Vec<f64>,
     /// kg m^2
     pub inertia: Vec<f64>,
+    /// 1/mass, 1/kg (kept with `mass`: the integrator multiplies instead of dividing)
+    pub inv_mass: Vec<f64>,
+    /// 1/inertia, 1/(kg m^2)
+    pub inv_inertia: Vec<f64>,
+    /// sqrt(mass), kg^1/2 (the dashpot of a restitution-given contact scales with it)
+    pub sqrt_mass: Vec<f64>,
     /// C
     pub charge: Vec<f64>,
     /// index into the case's species list
@@ -63,8 +69,18 @@ impl Particles {
         self.radius.push(radius);
         self.mass.push(mass);
         self.inertia.push(0.4 * mass * radius * radius);
+        self.inv_mass.push(1.0 / mass);
+        self.inv_inertia.push(1.0 / (0.4 * mass * radius * radius));
+        self.sqrt_mass.push(mass.sqrt());
         self.charge.push(charge);
         self.species.push(species);
+    }
+
+    /// Recomputes `inv_mass`, `inv_inertia` and `sqrt_mass` from `mass` and `inertia`.
+    pub fn update_inverses(&mut self) {
+        self.inv_mass = self.mass.iter().map(|m| 1.0 / m).collect();
+        self.inv_inertia = self.inertia.iter().map(|i| 1.0 / i).collect();
+        self.sqrt_mass = self.mass.iter().map(|m| m.sqrt()).collect();
     }
 
     /// Largest radius, m (0 for no particles).

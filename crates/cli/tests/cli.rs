@@ -1,0 +1,151 @@
+//! The binary's contract: exit codes, error messages, outputs (issue #2, acceptance 8 and the
+//! run contract).
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn granflow() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_granflow"))
+}
+
+fn examples() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../examples")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("granflow-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn run_expect_input_error(case: &str, must_name: &[&str]) {
+    let dir = tmp("bad");
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("case.toml");
+    std::fs::write(&path, case).unwrap();
+    let out = granflow()
+        .args(["run", path.to_str().unwrap(), "--out"])
+        .arg(dir.join("out"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "stderr: {stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    for s in must_name {
+        assert!(stderr.contains(s), "`{s}` missing from: {stderr}");
+    }
+}
+
+#[test]
+fn bad_input_is_named_and_exits_2() {
+    let good = std::fs::read_to_string(examples().join("head-on.toml")).unwrap();
+    run_expect_input_error(
+        &good.replace("[output]\n", "[output]\nevry = 3\n"),
+        &["evry"],
+    );
+    run_expect_input_error(
+        &good.replace("density = 2500.0", "density = -2500.0"),
+        &["species[0].density", "-2500", "positive"],
+    );
+    // t_c/50 is about 1.6e-6 s; 1e-4 s is above the Verlet stability bound 2/omega_0
+    run_expect_input_error(
+        &good.replace("steps_per_contact = 50", "dt = 1e-4"),
+        &["run.dt", "stability bound"],
+    );
+    // overrides go through the same checks
+    let out = granflow()
+        .args([
+            "run",
+            examples().join("head-on.toml").to_str().unwrap(),
+            "--set",
+            "contact.restitution=1.5",
+            "--out",
+        ])
+        .arg(tmp("bad-set"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("contact.restitution"));
+}
+
+/// examples/head-on.toml: summary.json holds the measured and analytic figures; at the
+/// example's dt = t_c/50 the e = 0.9 collision is within 0.5 % of the analytic values
+/// (issue #2, acceptance 1).
+#[test]
+fn head_on_example_reports_restitution() {
+    let dir = tmp("head-on");
+    let out = granflow()
+        .args([
+            "run",
+            examples().join("head-on.toml").to_str().unwrap(),
+            "--set",
+            "contact.restitution=0.9",
+            "--out",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("summary.json")).unwrap()).unwrap();
+    let e = s["results"]["restitution_measured"].as_f64().unwrap();
+    let tc = s["results"]["contact_time_measured"].as_f64().unwrap();
+    let tc0 = s["derived"]["contact_time"].as_f64().unwrap();
+    assert!((e / 0.9 - 1.0).abs() < 5e-3, "{e}");
+    assert!((tc / tc0 - 1.0).abs() < 5e-3, "{tc} vs {tc0}");
+    for key in ["dt", "steps_per_contact", "restitution"] {
+        assert!(s["derived"][key].is_number(), "derived.{key}");
+    }
+    for key in [
+        "case",
+        "version",
+        "steps",
+        "sim_time",
+        "wall_time_s",
+        "threads",
+    ] {
+        assert!(!s[key].is_null(), "{key}");
+    }
+    assert!(s["timing"]["loop_s"].is_number() && s["timing"]["particle_steps_per_s"].is_number());
+}
+
+/// The default case runs and writes every output of the run contract.
+#[test]
+fn default_case_writes_outputs() {
+    let dir = tmp("default");
+    let out = granflow()
+        .args([
+            "run",
+            "default",
+            "--set",
+            "run.steps=300",
+            "--set",
+            "output.vtk_every=100",
+            "--out",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for f in [
+        "summary.json",
+        "series.csv",
+        "particles.pvd",
+        "particles_0000000100.vtu",
+        "checkpoint_0000000300.gfc",
+    ] {
+        assert!(dir.join(f).exists(), "{f} missing");
+    }
+    let series = std::fs::read_to_string(dir.join("series.csv")).unwrap();
+    assert!(series.lines().next().unwrap().contains("kinetic_energy"));
+    let pvd = std::fs::read_to_string(dir.join("particles.pvd")).unwrap();
+    assert!(pvd.contains("particles_0000000300.vtu"));
+}
