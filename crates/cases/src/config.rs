@@ -597,10 +597,10 @@ impl Case {
                     )
                 })?;
                 check_restitution(e)?;
-                if c.damping.is_some() {
+                if let Some(eta) = c.damping {
                     return Err(Error::input(
                         "contact.damping",
-                        c.damping.unwrap(),
+                        eta,
                         "the Hertz model takes contact.restitution",
                     ));
                 }

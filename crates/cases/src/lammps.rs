@@ -147,17 +147,17 @@ pub fn parse(text: &str, path: &str) -> Result<DataFile> {
             _ => {}
         }
     }
-    if let Some(n) = natoms {
-        if n != atoms.len() {
-            return Err(Error::input(
-                "particles.from_lammps_data",
-                path,
-                format!(
-                    "the header says {n} atoms but the Atoms section has {}",
-                    atoms.len()
-                ),
-            ));
-        }
+    if let Some(n) = natoms
+        && n != atoms.len()
+    {
+        return Err(Error::input(
+            "particles.from_lammps_data",
+            path,
+            format!(
+                "the header says {n} atoms but the Atoms section has {}",
+                atoms.len()
+            ),
+        ));
     }
     Ok(DataFile { lo, hi, atoms })
 }

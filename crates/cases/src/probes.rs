@@ -66,13 +66,14 @@ impl CollisionProbe {
             if self.start.is_none() && h0 <= 0.0 && h > 0.0 {
                 self.start = Some(self.prev_time + (t - self.prev_time) * (-h0) / (h - h0));
                 self.vn_in = self.prev_vn;
-            } else if let Some(t0) = self.start {
-                if h0 > 0.0 && h <= 0.0 {
-                    let t1 = self.prev_time + (t - self.prev_time) * h0 / (h0 - h);
-                    self.end = Some(t1);
-                    self.contact_time = Some(t1 - t0);
-                    self.restitution = Some(-vn / self.vn_in);
-                }
+            } else if let Some(t0) = self.start
+                && h0 > 0.0
+                && h <= 0.0
+            {
+                let t1 = self.prev_time + (t - self.prev_time) * h0 / (h0 - h);
+                self.end = Some(t1);
+                self.contact_time = Some(t1 - t0);
+                self.restitution = Some(-vn / self.vn_in);
             }
         }
         if self.start.is_some() {
@@ -109,19 +110,20 @@ impl TakeoffProbe {
         let t = dem.time;
         let h = p.radius[0] - (p.position[0] - floor.point_at(t)).dot(floor.normal);
         self.max_gap = self.max_gap.max(-h);
-        if let Some(h0) = self.prev_overlap {
-            if h0 > 0.0 && h <= 0.0 {
-                self.takeoffs += 1;
-                if self.first_takeoff.is_none() {
-                    let t1 = self.prev_time + (t - self.prev_time) * h0 / (h0 - h);
-                    self.first_takeoff = Some(t1);
-                    if let WallMotion::Sinusoidal {
-                        frequency, phase, ..
-                    } = floor.motion
-                    {
-                        self.first_phase =
-                            Some((2.0 * PI * frequency * t1 + phase).rem_euclid(2.0 * PI));
-                    }
+        if let Some(h0) = self.prev_overlap
+            && h0 > 0.0
+            && h <= 0.0
+        {
+            self.takeoffs += 1;
+            if self.first_takeoff.is_none() {
+                let t1 = self.prev_time + (t - self.prev_time) * h0 / (h0 - h);
+                self.first_takeoff = Some(t1);
+                if let WallMotion::Sinusoidal {
+                    frequency, phase, ..
+                } = floor.motion
+                {
+                    self.first_phase =
+                        Some((2.0 * PI * frequency * t1 + phase).rem_euclid(2.0 * PI));
                 }
             }
         }

@@ -125,21 +125,21 @@ impl Series {
     fn open(path: &Path, walls: Vec<String>, keep_until: Option<u64>) -> Result<Self> {
         // on restart, keep the rows up to the checkpoint's step
         let mut kept = String::new();
-        if let Some(step) = keep_until {
-            if let Ok(old) = std::fs::read_to_string(path) {
-                for (k, line) in old.lines().enumerate() {
-                    if k == 0 {
-                        continue;
-                    }
-                    let s: u64 = line
-                        .split(',')
-                        .next()
-                        .and_then(|s| s.parse().ok())
-                        .unwrap_or(u64::MAX);
-                    if s <= step {
-                        kept.push_str(line);
-                        kept.push('\n');
-                    }
+        if let Some(step) = keep_until
+            && let Ok(old) = std::fs::read_to_string(path)
+        {
+            for (k, line) in old.lines().enumerate() {
+                if k == 0 {
+                    continue;
+                }
+                let s: u64 = line
+                    .split(',')
+                    .next()
+                    .and_then(|s| s.parse().ok())
+                    .unwrap_or(u64::MAX);
+                if s <= step {
+                    kept.push_str(line);
+                    kept.push('\n');
                 }
             }
         }
@@ -374,10 +374,11 @@ pub fn run_case(
             break;
         }
         let t0 = Instant::now();
-        if let (Some(pour), Some(rng)) = (state.pour.as_mut(), state.pour_rng.as_mut()) {
-            if !pour.queue.is_empty() && dem.steps % 100 == 0 {
-                pour_step(&mut dem, pour, rng, &species)?;
-            }
+        if let (Some(pour), Some(rng)) = (state.pour.as_mut(), state.pour_rng.as_mut())
+            && !pour.queue.is_empty()
+            && dem.steps % 100 == 0
+        {
+            pour_step(&mut dem, pour, rng, &species)?;
         }
         let n = dem.particles.len();
         let stepped = dem.step();

@@ -638,7 +638,10 @@ pub fn validate_energy() -> Result<Validation> {
 }
 
 /// Two charged spheres on a bound orbit: (largest relative energy deviation, orbits done).
-pub fn charged_orbit(orbits: f64) -> Result<(f64, f64, Vec<(f64, f64)>)> {
+/// Points of a trace: (time s, value).
+pub type Trace = Vec<(f64, f64)>;
+
+pub fn charged_orbit(orbits: f64) -> Result<(f64, f64, Trace)> {
     let (d, rho, sep, q) = (1e-3, 2500.0, 5e-3, 1e-10);
     let m = rho * PI / 6.0 * d * d * d;
     let k = 1.0 / (4.0 * PI * granflow_core::VACUUM_PERMITTIVITY);
@@ -753,7 +756,7 @@ velocity = [-{v}, 0.0, 0.0]
         let p = &s.dem.particles;
         let r = (p.position[0] - p.position[1]).length();
         closest = closest.min(r);
-        if n % 50 == 0 {
+        if n.is_multiple_of(50) {
             dev = dev.max(((energy(&s.dem) - e0) / e0).abs());
         }
         if p.velocity[0].x < 0.0 && r > 0.5 * sep0 || n > 10_000_000 {
@@ -1243,7 +1246,10 @@ pub fn validate_bed() -> Result<Validation> {
 }
 
 /// The validation cases by name.
-pub const CASES: &[(&str, fn() -> Result<Validation>)] = &[
+/// A validation case: its name and the function that runs it.
+pub type Case = (&'static str, fn() -> Result<Validation>);
+
+pub const CASES: &[Case] = &[
     ("head-on", validate_head_on),
     ("sliding", validate_sliding),
     ("energy", validate_energy),
