@@ -180,8 +180,13 @@ impl Series {
     }
 }
 
+/// The random stream of a pour.
+pub fn pour_rng(pour: &Pour) -> Xoshiro256PlusPlus {
+    Xoshiro256PlusPlus::seed_from_u64(pour.seed)
+}
+
 /// Inserts the particles due by now, at random free places of the inlet region.
-fn pour_step(
+pub fn pour_step(
     dem: &mut Dem,
     pour: &mut Pour,
     rng: &mut Xoshiro256PlusPlus,

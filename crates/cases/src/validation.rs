@@ -284,7 +284,10 @@ pub fn validate_head_on() -> Result<Validation> {
 /// Elastic Hertz impact of two spheres at relative speed v: (measured, analytic) contact time.
 pub fn hertz_impact(v: f64) -> Result<(f64, f64)> {
     // the Hertz model takes Young's modulus instead of a spring stiffness
-    let text = HEAD_ON.replace("stiffness = 1000.0       # N/m\n", "");
+    let text = HEAD_ON
+        .replace("stiffness = 1000.0       # N/m\n", "")
+        .replace("velocity = [0.5, 0.0, 0.0]", &format!("velocity = [{}, 0.0, 0.0]", 0.5 * v))
+        .replace("velocity = [-0.5, 0.0, 0.0]", &format!("velocity = [{}, 0.0, 0.0]", -0.5 * v));
     let mut s = scenario(
         &text,
         &[
@@ -1085,27 +1088,22 @@ pub struct Bed {
     pub steps: u64,
 }
 
-/// Pours `n` spheres (d = 2 mm) into a box of `width` x `width` (m); periodic sides or walls
-/// with friction `wall_mu`, and lets them settle.
-pub fn poured_bed(
-    n: usize,
-    width: f64,
-    periodic_sides: bool,
-    wall_mu: f64,
-    duration: f64,
-) -> Result<Bed> {
+/// Pours `n` spheres (d = 2 mm) at `rate` per second from an inlet above the bed into a box of
+/// `width` x `width` (m), periodic sides or walls with friction `wall_mu`, and lets them settle
+/// until `duration` (s).
+pub fn poured_bed(n: usize, width: f64, periodic_sides: bool, wall_mu: f64, rate: f64, duration: f64) -> Result<Bed> {
     let d = 2e-3;
-    let phi_pour = if periodic_sides { 0.15 } else { 0.3 };
-    let inlet_height = (n as f64 * PI / 6.0 * d * d * d / phi_pour / (width * width)).max(5.0 * d);
     let bed_est = n as f64 * PI / 6.0 * d * d * d / 0.6 / (width * width);
     let z0 = bed_est + 2.0 * d;
-    let top = z0 + inlet_height + d;
+    let inlet = 15.0 * d;
+    let top = z0 + inlet;
     let text = format!(
         r#"
 [run]
 name = "poured-bed"
 duration = {duration}
 steps_per_contact = 30
+max_overlap = 0.3
 seed = 3
 [output]
 vtk = false
@@ -1125,20 +1123,25 @@ density = 2500.0
 diameter = {d}
 count = {n}
 [particles]
-placement = "random"
-region = {{ lo = [0.0, 0.0, {z0}], hi = [{width}, {width}, {zt}] }}
-velocity = [0.0, 0.0, -0.5]
+placement = "pour"
+rate = {rate}
+region = {{ lo = [0.0, 0.0, {z0}], hi = [{width}, {width}, {top}] }}
+velocity = [0.0, 0.0, -0.3]
 velocity_spread = 0.05
-"#,
-        zt = z0 + inlet_height,
+"#
     );
     let mut s = scenario(&text, &[])?;
     let steps = (duration / s.dem.settings.dt) as u64;
     let floor = s.dem.walls.iter().position(|w| w.name == "zlo").unwrap();
+    let mut pour = s.pour.take().expect("a pouring case");
+    let mut rng = crate::run::pour_rng(&pour);
     let mut sum = 0.0;
     let mut samples = 0usize;
     let average_from = steps - steps / 10;
     for n in 0..steps {
+        if !pour.queue.is_empty() && s.dem.steps % 100 == 0 {
+            crate::run::pour_step(&mut s.dem, &mut pour, &mut rng, &s.species)?;
+        }
         s.dem.step()?;
         if n >= average_from {
             sum += -s.dem.wall_force[floor].z;
@@ -1149,6 +1152,9 @@ velocity_spread = 0.05
     let top = probes::bed_top(&s.dem);
     // slab clear of the floor layer and the loose top (2 d from each)
     let phi = probes::slab_solid_fraction(&s.dem, 2.0 * d, top - 2.0 * d);
+    if !pour.queue.is_empty() {
+        return Err(granflow_core::Error::unstable("pouring", format!("{} particles were still queued at the end", pour.queue.len())));
+    }
     Ok(Bed {
         particles: n,
         solid_fraction: phi,
@@ -1176,7 +1182,7 @@ pub fn validate_bed() -> Result<Validation> {
         ..Default::default()
     };
     let d = 2e-3;
-    let b = poured_bed(5000, 15.0 * d, true, 0.5, 0.45)?;
+    let b = poured_bed(5000, 15.0 * d, true, 0.5, 2.0e4, 0.5)?;
     v.notes.push(format!(
         "periodic bed: {} spheres, d = 2 mm, height {:.4} m, solid fraction {:.4}, floor force / weight {:.5}, kinetic energy at the end {:.3e} J",
         b.particles, b.bed_height, b.solid_fraction, b.floor_force / b.weight, b.kinetic_energy
@@ -1195,7 +1201,7 @@ pub fn validate_bed() -> Result<Validation> {
         1e-2,
         "static equilibrium: with periodic sides the floor carries the whole weight",
     ));
-    let narrow = poured_bed(1200, 6.0 * d, false, 0.5, 0.5)?;
+    let narrow = poured_bed(1200, 6.0 * d, false, 0.5, 2.0e3, 0.9)?;
     let fraction = narrow.floor_force / narrow.weight;
     let j = janssen_fraction(6.0 * d, narrow.bed_height, 0.5, 0.5);
     v.notes.push(format!(

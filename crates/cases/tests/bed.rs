@@ -9,7 +9,7 @@ use granflow_cases::validation::poured_bed;
 #[test]
 fn poured_bed_packing_and_floor_load() {
     let d = 2e-3;
-    let b = poured_bed(5000, 15.0 * d, true, 0.5, 0.45).unwrap();
+    let b = poured_bed(5000, 15.0 * d, true, 0.5, 2.0e4, 0.5).unwrap();
     eprintln!(
         "solid fraction {}, floor/weight {}, KE {}",
         b.solid_fraction,
@@ -27,7 +27,7 @@ fn poured_bed_packing_and_floor_load() {
         b.floor_force,
         b.weight
     );
-    let narrow = poured_bed(1200, 6.0 * d, false, 0.5, 0.5).unwrap();
+    let narrow = poured_bed(1200, 6.0 * d, false, 0.5, 2.0e3, 0.9).unwrap();
     let fraction = narrow.floor_force / narrow.weight;
     eprintln!("narrow box: floor carries {fraction} of the weight");
     assert!(fraction < 0.95, "floor carries {fraction} of the weight");

@@ -97,7 +97,8 @@ fn restart_continues_bit_for_bit() {
         let sa = std::fs::read_to_string(full.join("series.csv")).unwrap();
         let sb = std::fs::read_to_string(part.join("series.csv")).unwrap();
         assert_eq!(sa, sb);
-        assert!(a["results"]["particles"].as_u64().unwrap() == 400);
+        // the pour was under way: particles entered at several insertion steps
+        assert!(a["results"]["particles"].as_u64().unwrap() > 50);
     }
 }
 

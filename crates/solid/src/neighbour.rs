@@ -55,6 +55,10 @@ impl CellGrid {
                 hi[k] += min_cell;
             }
         }
+        // no more than about 8 cells per particle: sparse systems get wider cells
+        let volume = (0..3).map(|k| hi[k] - lo[k]).product::<f64>();
+        let max_cells = (8 * positions.len()).max(1000) as f64;
+        let min_cell = min_cell.max((volume / max_cells).cbrt());
         for k in 0..3 {
             let len = hi[k] - lo[k];
             let n = ((len / min_cell).floor() as usize).clamp(1, 1 << 10);
