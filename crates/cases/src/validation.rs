@@ -286,8 +286,14 @@ pub fn hertz_impact(v: f64) -> Result<(f64, f64)> {
     // the Hertz model takes Young's modulus instead of a spring stiffness
     let text = HEAD_ON
         .replace("stiffness = 1000.0       # N/m\n", "")
-        .replace("velocity = [0.5, 0.0, 0.0]", &format!("velocity = [{}, 0.0, 0.0]", 0.5 * v))
-        .replace("velocity = [-0.5, 0.0, 0.0]", &format!("velocity = [{}, 0.0, 0.0]", -0.5 * v));
+        .replace(
+            "velocity = [0.5, 0.0, 0.0]",
+            &format!("velocity = [{}, 0.0, 0.0]", 0.5 * v),
+        )
+        .replace(
+            "velocity = [-0.5, 0.0, 0.0]",
+            &format!("velocity = [{}, 0.0, 0.0]", -0.5 * v),
+        );
     let mut s = scenario(
         &text,
         &[
@@ -1091,7 +1097,14 @@ pub struct Bed {
 /// Pours `n` spheres (d = 2 mm) at `rate` per second from an inlet above the bed into a box of
 /// `width` x `width` (m), periodic sides or walls with friction `wall_mu`, and lets them settle
 /// until `duration` (s).
-pub fn poured_bed(n: usize, width: f64, periodic_sides: bool, wall_mu: f64, rate: f64, duration: f64) -> Result<Bed> {
+pub fn poured_bed(
+    n: usize,
+    width: f64,
+    periodic_sides: bool,
+    wall_mu: f64,
+    rate: f64,
+    duration: f64,
+) -> Result<Bed> {
     let d = 2e-3;
     let bed_est = n as f64 * PI / 6.0 * d * d * d / 0.6 / (width * width);
     let z0 = bed_est + 2.0 * d;
@@ -1153,7 +1166,13 @@ velocity_spread = 0.05
     // slab clear of the floor layer and the loose top (2 d from each)
     let phi = probes::slab_solid_fraction(&s.dem, 2.0 * d, top - 2.0 * d);
     if !pour.queue.is_empty() {
-        return Err(granflow_core::Error::unstable("pouring", format!("{} particles were still queued at the end", pour.queue.len())));
+        return Err(granflow_core::Error::unstable(
+            "pouring",
+            format!(
+                "{} particles were still queued at the end",
+                pour.queue.len()
+            ),
+        ));
     }
     Ok(Bed {
         particles: n,
