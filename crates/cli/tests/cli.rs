@@ -149,3 +149,64 @@ fn default_case_writes_outputs() {
     let pvd = std::fs::read_to_string(dir.join("particles.pvd")).unwrap();
     assert!(pvd.contains("particles_0000000300.vtu"));
 }
+
+/// A particle leaving through an open face stops the run with exit code 3, a message naming
+/// the particle and its position, and an unstable-state checkpoint beside the intact regular one.
+#[test]
+fn escaping_particle_stops_the_run() {
+    let dir = tmp("escape");
+    std::fs::create_dir_all(&dir).unwrap();
+    let case = r#"
+[run]
+name = "escape"
+duration = 0.02
+[output]
+every = 100
+vtk = false
+checkpoint_every = 1000
+[domain]
+lo = [0.0, 0.0, 0.0]
+hi = [0.01, 0.01, 0.01]
+gravity = [0.0, 0.0, 0.0]
+[domain.walls.xhi]
+wall = false
+[contact]
+stiffness = 1000.0
+restitution = 0.9
+[[species]]
+name = "glass"
+density = 2500.0
+diameter = 1e-3
+[[particles.list]]
+position = [0.005, 0.005, 0.005]
+velocity = [1.0, 0.0, 0.0]
+"#;
+    let path = dir.join("case.toml");
+    std::fs::write(&path, case).unwrap();
+    let out = granflow()
+        .args(["run", path.to_str().unwrap(), "--out"])
+        .arg(dir.join("out"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{stderr}");
+    assert!(
+        stderr.contains("particle left the domain") && stderr.contains("particle id 1"),
+        "{stderr}"
+    );
+    let files: Vec<String> = std::fs::read_dir(dir.join("out"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .collect();
+    assert!(
+        files.iter().any(|f| f.starts_with("checkpoint_unstable_")),
+        "{files:?}"
+    );
+    assert!(
+        files.iter().any(|f| f == "checkpoint_0000001000.gfc"),
+        "{files:?}"
+    );
+    let s: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("out/summary.json")).unwrap()).unwrap();
+    assert_eq!(s["status"], "unstable");
+}
