@@ -27,11 +27,14 @@ impl Energies {
     }
 }
 
-fn chunked_sum<F>(n: usize, f: F) -> f64
+/// Sum of `f(i)` over 0..n in fixed chunks, added in chunk order: the same bits for any
+/// thread count.
+fn chunked<T, F>(n: usize, f: F) -> T
 where
-    F: Fn(usize) -> f64 + Sync,
+    T: std::iter::Sum<T> + Copy + Send,
+    F: Fn(usize) -> T + Sync,
 {
-    let parts: Vec<f64> = (0..n.div_ceil(PASS_CHUNK))
+    let parts: Vec<T> = (0..n.div_ceil(PASS_CHUNK))
         .into_par_iter()
         .map(|c| {
             (c * PASS_CHUNK..((c + 1) * PASS_CHUNK).min(n))
@@ -39,22 +42,15 @@ where
                 .sum()
         })
         .collect();
-    parts.iter().sum()
+    parts.into_iter().sum()
 }
 
-fn chunked_vec_sum<F>(n: usize, f: F) -> Vec3
-where
-    F: Fn(usize) -> Vec3 + Sync,
-{
-    let parts: Vec<Vec3> = (0..n.div_ceil(PASS_CHUNK))
-        .into_par_iter()
-        .map(|c| {
-            (c * PASS_CHUNK..((c + 1) * PASS_CHUNK).min(n))
-                .map(&f)
-                .sum()
-        })
-        .collect();
-    parts.iter().copied().sum()
+fn chunked_sum<F: Fn(usize) -> f64 + Sync>(n: usize, f: F) -> f64 {
+    chunked(n, f)
+}
+
+fn chunked_vec_sum<F: Fn(usize) -> Vec3 + Sync>(n: usize, f: F) -> Vec3 {
+    chunked(n, f)
 }
 
 /// Translational kinetic energy sum 1/2 m v^2, J (LAMMPS `ke`).
