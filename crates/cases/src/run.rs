@@ -494,6 +494,7 @@ pub fn run_case(
             "neighbours_s": dem.timers.neighbours,
             "pairs_s": dem.timers.pairs,
             "walls_s": dem.timers.walls,
+            "reduce_s": dem.timers.reduce,
         },
         "outputs": {
             "series": "series.csv",

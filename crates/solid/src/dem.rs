@@ -62,8 +62,10 @@ pub struct StepTimers {
     pub neighbours: f64,
     /// particle pairs
     pub pairs: f64,
-    /// summing the pair buffers, gravity, walls
+    /// particle-wall contacts
     pub walls: f64,
+    /// summing pair buffers, gravity and walls per particle, with the closing half-kick
+    pub reduce: f64,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -81,6 +83,9 @@ pub struct WallContacts {
     /// tangential spring, m
     pub shear: Vec<Vec3>,
     pub touching: Vec<bool>,
+    /// force and torque on each candidate at the last evaluation (scratch), N and N m
+    pub force: Vec<Vec3>,
+    pub torque: Vec<Vec3>,
 }
 
 /// The whole particle system and its stepper.
@@ -156,7 +161,7 @@ impl Dem {
             return Err(self.escape_error(i));
         }
         self.rebuild_lists();
-        self.compute_forces()
+        self.compute_forces(0.0)
     }
 
     fn rebuild_lists(&mut self) {
@@ -199,6 +204,8 @@ impl Dem {
                 candidates: cand,
                 shear,
                 touching,
+                force: Vec::new(),
+                torque: Vec::new(),
             };
         }
         self.timers.neighbours += t0.elapsed().as_secs_f64();
@@ -255,28 +262,8 @@ impl Dem {
         if n > 0 && checks.iter().any(|c| c.1) {
             self.rebuild_lists();
         }
-        self.compute_forces()?;
-        let t1 = Instant::now();
-        let p = &mut self.particles;
-        (
-            p.velocity.par_chunks_mut(PASS_CHUNK),
-            p.omega.par_chunks_mut(PASS_CHUNK),
-        )
-            .into_par_iter()
-            .enumerate()
-            .for_each(|(c, (v, w))| {
-                let lo = c * PASS_CHUNK;
-                let f = &p.force[lo..lo + v.len()];
-                let t = &p.torque[lo..lo + v.len()];
-                let inv_m = &p.inv_mass[lo..lo + v.len()];
-                let inv_i = &p.inv_inertia[lo..lo + v.len()];
-                for o in 0..v.len() {
-                    v[o] += (half * inv_m[o]) * f[o];
-                    w[o] += (half * inv_i[o]) * t[o];
-                }
-            });
-        self.timers.integrate += t1.elapsed().as_secs_f64();
-        Ok(())
+        // forces, then the closing half-kick in the same pass over the particles
+        self.compute_forces(half)
     }
 
     /// How far outside the box a particle may be before it counts as escaped, m.
@@ -317,17 +304,19 @@ impl Dem {
         )
     }
 
-    fn compute_forces(&mut self) -> Result<()> {
+    /// Forces and torques at the current state, then v += kick F/m, w += kick T/I
+    /// (kick = dt/2 closes a step, 0 only evaluates).
+    fn compute_forces(&mut self, kick: f64) -> Result<()> {
         let periodic = self.settings.domain.any_periodic();
         match (self.settings.contact, periodic) {
-            (ContactModel::Linear(law), false) => self.compute_forces_with::<_, false>(law),
-            (ContactModel::Linear(law), true) => self.compute_forces_with::<_, true>(law),
-            (ContactModel::Hertz(law), false) => self.compute_forces_with::<_, false>(law),
-            (ContactModel::Hertz(law), true) => self.compute_forces_with::<_, true>(law),
+            (ContactModel::Linear(law), false) => self.compute_forces_with::<_, false>(law, kick),
+            (ContactModel::Linear(law), true) => self.compute_forces_with::<_, true>(law, kick),
+            (ContactModel::Hertz(law), false) => self.compute_forces_with::<_, false>(law, kick),
+            (ContactModel::Hertz(law), true) => self.compute_forces_with::<_, true>(law, kick),
         }
     }
 
-    fn compute_forces_with<L: NormalLaw, const PERIODIC: bool>(&mut self, law: L) -> Result<()> {
+    fn compute_forces_with<L: NormalLaw, const PERIODIC: bool>(&mut self, law: L, kick: f64) -> Result<()> {
         let t0 = Instant::now();
         let n = self.particles.len();
         let threads = rayon::current_num_threads().max(1);
@@ -478,17 +467,72 @@ impl Dem {
             stats.max_overlap_ratio = stats.max_overlap_ratio.max(s.max_overlap_ratio);
         }
 
-        // Sum the block buffers in block order and add gravity.
+        // Walls: only the candidates found at the last rebuild, in slot order.
+        let t = self.time;
+        let vdw = long_range.van_der_waals;
+        let p = &self.particles;
+        for ((wall, wc), reaction) in self.walls.iter().zip(self.wall_contacts.iter_mut()).zip(self.wall_force.iter_mut()) {
+            let point = wall.point_at(t);
+            let wall_velocity = wall.motion.velocity(t);
+            let normal = wall.normal;
+            let mut total = Vec3::ZERO;
+            wc.force.clear();
+            wc.force.resize(wc.candidates.len(), Vec3::ZERO);
+            wc.torque.clear();
+            wc.torque.resize(wc.candidates.len(), Vec3::ZERO);
+            for (k, &i) in wc.candidates.iter().enumerate() {
+                let i = i as usize;
+                let radius = p.radius[i];
+                let dist = (p.position[i] - point).dot(normal);
+                let mut fw = Vec3::ZERO;
+                if dist < radius {
+                    let overlap = radius - dist;
+                    let arm = radius - 0.5 * overlap;
+                    let kin = ContactKinematics {
+                        normal,
+                        overlap,
+                        relative_velocity: p.velocity[i] - wall_velocity - (arm * p.omega[i]).cross(normal),
+                        sqrt_m_eff: p.sqrt_mass[i],
+                        r_eff: radius,
+                    };
+                    let (fc, ft) = contact_force(&law, wall.friction, &kin, &mut wc.shear[k], dt);
+                    fw = fc;
+                    wc.torque[k] = -arm * normal.cross(ft);
+                    wc.touching[k] = true;
+                    stats.wall_contacts += 1;
+                    if overlap > stats.max_overlap_ratio * radius {
+                        stats.max_overlap_ratio = overlap / radius;
+                    }
+                } else if wc.touching[k] {
+                    wc.touching[k] = false;
+                    wc.shear[k] = Vec3::ZERO;
+                }
+                if let Some(v) = vdw {
+                    fw -= v.magnitude(dist - radius, radius) * normal;
+                }
+                wc.force[k] = fw;
+                total -= fw;
+            }
+            *reaction = total;
+        }
+        let t2 = Instant::now();
+        self.timers.walls += (t2 - t1).as_secs_f64();
+
+        // Per particle: gravity + the pair buffers in block order + the walls in wall order;
+        // then the closing half-kick.
         let blocks = &self.blocks;
+        let walls = &self.wall_contacts;
         let gravity = settings.gravity;
         let p = &mut self.particles;
         (
             p.force.par_chunks_mut(PASS_CHUNK),
             p.torque.par_chunks_mut(PASS_CHUNK),
+            p.velocity.par_chunks_mut(PASS_CHUNK),
+            p.omega.par_chunks_mut(PASS_CHUNK),
         )
             .into_par_iter()
             .enumerate()
-            .for_each(|(c, (force, torque))| {
+            .for_each(|(c, (force, torque, v, w))| {
                 let lo = c * PASS_CHUNK;
                 let hi = lo + force.len();
                 let m = &p.mass[lo..hi];
@@ -503,59 +547,28 @@ impl Dem {
                         torque[i - lo] += b.torque[i - b.lo];
                     }
                 }
-            });
-
-        // Walls: only the candidates found at the last rebuild, in slot order.
-        let t = self.time;
-        let vdw = long_range.van_der_waals;
-        for ((wall, wc), reaction) in self
-            .walls
-            .iter()
-            .zip(self.wall_contacts.iter_mut())
-            .zip(self.wall_force.iter_mut())
-        {
-            let point = wall.point_at(t);
-            let wall_velocity = wall.motion.velocity(t);
-            let normal = wall.normal;
-            let mut total = Vec3::ZERO;
-            for (k, &i) in wc.candidates.iter().enumerate() {
-                let i = i as usize;
-                let radius = p.radius[i];
-                let dist = (p.position[i] - point).dot(normal);
-                let mut fw = Vec3::ZERO;
-                if dist < radius {
-                    let overlap = radius - dist;
-                    let arm = radius - 0.5 * overlap;
-                    let kin = ContactKinematics {
-                        normal,
-                        overlap,
-                        relative_velocity: p.velocity[i]
-                            - wall_velocity
-                            - (arm * p.omega[i]).cross(normal),
-                        sqrt_m_eff: p.sqrt_mass[i],
-                        r_eff: radius,
-                    };
-                    let (fc, ft) = contact_force(&law, wall.friction, &kin, &mut wc.shear[k], dt);
-                    fw = fc;
-                    p.torque[i] -= arm * normal.cross(ft);
-                    wc.touching[k] = true;
-                    stats.wall_contacts += 1;
-                    if overlap > stats.max_overlap_ratio * radius {
-                        stats.max_overlap_ratio = overlap / radius;
+                for wc in walls {
+                    let from = wc.candidates.partition_point(|&i| (i as usize) < lo);
+                    for k in from..wc.candidates.len() {
+                        let i = wc.candidates[k] as usize;
+                        if i >= hi {
+                            break;
+                        }
+                        force[i - lo] += wc.force[k];
+                        torque[i - lo] += wc.torque[k];
                     }
-                } else if wc.touching[k] {
-                    wc.touching[k] = false;
-                    wc.shear[k] = Vec3::ZERO;
                 }
-                if let Some(v) = vdw {
-                    fw -= v.magnitude(dist - radius, radius) * normal;
+                if kick != 0.0 {
+                    let inv_m = &p.inv_mass[lo..hi];
+                    let inv_i = &p.inv_inertia[lo..hi];
+                    for o in 0..force.len() {
+                        v[o] += (kick * inv_m[o]) * force[o];
+                        w[o] += (kick * inv_i[o]) * torque[o];
+                    }
                 }
-                p.force[i] += fw;
-                total -= fw;
-            }
-            *reaction = total;
-        }
-        self.timers.walls += t1.elapsed().as_secs_f64();
+            });
+        self.timers.reduce += t2.elapsed().as_secs_f64();
+
         self.stats = stats;
         if stats.max_overlap_ratio > settings.max_overlap {
             return Err(self.overlap_error());
