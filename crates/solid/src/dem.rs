@@ -316,7 +316,11 @@ impl Dem {
         }
     }
 
-    fn compute_forces_with<L: NormalLaw, const PERIODIC: bool>(&mut self, law: L, kick: f64) -> Result<()> {
+    fn compute_forces_with<L: NormalLaw, const PERIODIC: bool>(
+        &mut self,
+        law: L,
+        kick: f64,
+    ) -> Result<()> {
         let t0 = Instant::now();
         let n = self.particles.len();
         let threads = rayon::current_num_threads().max(1);
@@ -371,17 +375,21 @@ impl Dem {
                 buf.torque.clear();
                 buf.torque.resize(top - lo, Vec3::ZERO);
                 let mut stats = ContactStats::default();
-                let position = &p.position[..];
-                let radius = &p.radius[..];
+                let (position, velocity, omega) = (&p.position[..], &p.velocity[..], &p.omega[..]);
+                let (radius, mass, sqrt_mass, charge) =
+                    (&p.radius[..], &p.mass[..], &p.sqrt_mass[..], &p.charge[..]);
                 for i in lo..hi {
-                    let xi = position[i];
-                    let ri = radius[i];
+                    let (xi, vi, wi) = (position[i], velocity[i], omega[i]);
+                    let (ri, mi, sqrt_mi) = (radius[i], mass[i], sqrt_mass[i]);
                     let mut fi = Vec3::ZERO;
                     let mut ti = Vec3::ZERO;
                     let (a, z) = (offsets[i] as usize, offsets[i + 1] as usize);
-                    for (e, &j) in neighbours[a..z].iter().enumerate() {
+                    let row = neighbours[a..z]
+                        .iter()
+                        .zip(shear[a - base..z - base].iter_mut())
+                        .zip(touching[a - base..z - base].iter_mut());
+                    for ((&j, xi_t), touch) in row {
                         let j = j as usize;
-                        let k = a + e - base;
                         let d = if PERIODIC {
                             domain.separation(xi, position[j])
                         } else {
@@ -397,30 +405,30 @@ impl Dem {
                             let overlap = rsum - r;
                             let arm_i = ri - 0.5 * overlap;
                             let arm_j = rj - 0.5 * overlap;
-                            let (mi, mj) = (p.mass[i], p.mass[j]);
+                            let mj = mass[j];
                             let sqrt_m_eff = if mi == mj {
-                                p.sqrt_mass[i] * std::f64::consts::FRAC_1_SQRT_2
+                                sqrt_mi * std::f64::consts::FRAC_1_SQRT_2
                             } else {
                                 (mi * mj / (mi + mj)).sqrt()
                             };
                             let kin = ContactKinematics {
                                 normal,
                                 overlap,
-                                relative_velocity: p.velocity[i]
-                                    - p.velocity[j]
-                                    - (arm_i * p.omega[i] + arm_j * p.omega[j]).cross(normal),
+                                relative_velocity: vi
+                                    - velocity[j]
+                                    - (arm_i * wi + arm_j * omega[j]).cross(normal),
                                 sqrt_m_eff,
                                 r_eff: ri * rj / rsum,
                             };
-                            let (fc, ft) = contact_force(&law, friction, &kin, &mut shear[k], dt);
+                            let (fc, ft) = contact_force(&law, friction, &kin, xi_t, dt);
                             f = fc;
                             if ft != Vec3::ZERO {
                                 let tn = normal.cross(ft);
                                 ti -= arm_i * tn;
                                 buf.torque[j - lo] -= arm_j * tn;
                             }
-                            if !touching[k] {
-                                touching[k] = true;
+                            if !*touch {
+                                *touch = true;
                                 stats.collisions += 1;
                             }
                             stats.contacts += 1;
@@ -428,14 +436,14 @@ impl Dem {
                             if overlap > stats.max_overlap_ratio * rmin {
                                 stats.max_overlap_ratio = overlap / rmin;
                             }
-                        } else if touching[k] {
-                            touching[k] = false;
-                            shear[k] = Vec3::ZERO;
+                        } else if *touch {
+                            *touch = false;
+                            *xi_t = Vec3::ZERO;
                         }
                         if long_active {
                             let r = r2.sqrt();
                             if let Some(c) = long_range.coulomb {
-                                f += c.force(p.charge[i], p.charge[j], d, r);
+                                f += c.force(charge[i], charge[j], d, r);
                             }
                             if let Some(v) = long_range.van_der_waals {
                                 let mag = v.magnitude(r - rsum, ri * rj / rsum);
@@ -471,7 +479,12 @@ impl Dem {
         let t = self.time;
         let vdw = long_range.van_der_waals;
         let p = &self.particles;
-        for ((wall, wc), reaction) in self.walls.iter().zip(self.wall_contacts.iter_mut()).zip(self.wall_force.iter_mut()) {
+        for ((wall, wc), reaction) in self
+            .walls
+            .iter()
+            .zip(self.wall_contacts.iter_mut())
+            .zip(self.wall_force.iter_mut())
+        {
             let point = wall.point_at(t);
             let wall_velocity = wall.motion.velocity(t);
             let normal = wall.normal;
@@ -491,7 +504,9 @@ impl Dem {
                     let kin = ContactKinematics {
                         normal,
                         overlap,
-                        relative_velocity: p.velocity[i] - wall_velocity - (arm * p.omega[i]).cross(normal),
+                        relative_velocity: p.velocity[i]
+                            - wall_velocity
+                            - (arm * p.omega[i]).cross(normal),
                         sqrt_m_eff: p.sqrt_mass[i],
                         r_eff: radius,
                     };
