@@ -18,16 +18,20 @@ fn tmp(name: &str) -> PathBuf {
     d
 }
 
-fn run_expect_input_error(case: &str, must_name: &[&str]) {
-    let dir = tmp("bad");
-    std::fs::create_dir_all(&dir).unwrap();
+/// Writes `case` into `dir`/case.toml and runs it with the output in `dir`/out.
+fn run_case_text(dir: &std::path::Path, case: &str) -> std::process::Output {
+    std::fs::create_dir_all(dir).unwrap();
     let path = dir.join("case.toml");
     std::fs::write(&path, case).unwrap();
-    let out = granflow()
+    granflow()
         .args(["run", path.to_str().unwrap(), "--out"])
         .arg(dir.join("out"))
         .output()
-        .unwrap();
+        .unwrap()
+}
+
+fn run_expect_input_error(case: &str, must_name: &[&str]) {
+    let out = run_case_text(&tmp("bad"), case);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "stderr: {stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
@@ -155,7 +159,6 @@ fn default_case_writes_outputs() {
 #[test]
 fn escaping_particle_stops_the_run() {
     let dir = tmp("escape");
-    std::fs::create_dir_all(&dir).unwrap();
     let case = r#"
 [run]
 name = "escape"
@@ -181,13 +184,7 @@ diameter = 1e-3
 position = [0.005, 0.005, 0.005]
 velocity = [1.0, 0.0, 0.0]
 "#;
-    let path = dir.join("case.toml");
-    std::fs::write(&path, case).unwrap();
-    let out = granflow()
-        .args(["run", path.to_str().unwrap(), "--out"])
-        .arg(dir.join("out"))
-        .output()
-        .unwrap();
+    let out = run_case_text(&dir, case);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(3), "{stderr}");
     assert!(
