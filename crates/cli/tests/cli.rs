@@ -56,6 +56,18 @@ fn bad_input_is_named_and_exits_2() {
         &good.replace("steps_per_contact = 50", "dt = 1e-4"),
         &["run.dt", "stability bound"],
     );
+    // overlapping initial particles are counted, the worst named, and refused
+    run_expect_input_error(
+        &good.replace(
+            "position = [0.000525, 0.0, 0.0]",
+            "position = [0.0004, 0.0, 0.0]",
+        ),
+        &[
+            "1 overlapping initial contacts",
+            "particle ids 1 and 2",
+            "allow_overlap",
+        ],
+    );
     // overrides go through the same checks
     let out = granflow()
         .args([
