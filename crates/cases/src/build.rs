@@ -41,7 +41,7 @@ pub struct Pour {
     pub queue: Vec<Pending>,
     pub inserted: usize,
     pub next_id: u64,
-    /// seed of the placement stream and how many draws were made (restart replays it)
+    /// seed of the placement stream (its state travels in checkpoints)
     pub seed: u64,
 }
 
@@ -118,8 +118,8 @@ fn contact_times(
             .powf(0.4);
             let k = 2.0 * h.effective_modulus * (r_eff * dmax).sqrt();
             let w0 = (k / m_eff).sqrt();
-            let zeta =
-                1.825_741_858_350_553_7 * h.beta * (k * m_eff).sqrt() / (2.0 * (k * m_eff).sqrt());
+            // eta = 2 sqrt(5/6) beta sqrt(k m*), so the damping ratio eta / (2 sqrt(k m*)) is sqrt(5/6) beta
+            let zeta = (5.0f64 / 6.0).sqrt() * h.beta;
             Some(ContactTimes {
                 contact_time: tc,
                 restitution: h.restitution,
@@ -647,7 +647,7 @@ fn check_overlaps(dem: &Dem, allow: bool, notes: &mut Vec<String>) -> Result<()>
             }
         }
         for w in &dem.walls {
-            let ov = (p.radius[i] - (p.position[i] - w.point).dot(w.normal)) / p.radius[i];
+            let ov = (p.radius[i] - (p.position[i] - w.point_at(0.0)).dot(w.normal)) / p.radius[i];
             if ov > 0.0 {
                 count += 1;
                 if ov > worst {
@@ -704,9 +704,8 @@ pub fn insert_random(
         .collect();
     let cell: Vec<f64> = (0..3).map(|k| (hi[k] - lo[k]) / dims[k] as f64).collect();
     let mut grid: Vec<Vec<(Vec3, f64)>> = vec![Vec::new(); dims[0] * dims[1] * dims[2]];
-    let cell_of = |x: Vec3| -> Option<[i64; 3]> {
-        Some([0, 1, 2].map(|k| ((x[k] - lo[k]) / cell[k]).floor() as i64))
-    };
+    let cell_of =
+        |x: Vec3| -> [i64; 3] { [0, 1, 2].map(|k| ((x[k] - lo[k]) / cell[k]).floor() as i64) };
     let index = |c: [i64; 3]| -> Option<usize> {
         let mut c = c;
         for k in 0..3 {
@@ -722,7 +721,7 @@ pub fn insert_random(
     // existing particles just outside the region could still overlap: bin them to the edge cells
     for i in 0..existing.len() {
         let x = existing.position[i];
-        let mut c = cell_of(x).unwrap();
+        let mut c = cell_of(x);
         if (0..3).all(|k| c[k] >= -1 && c[k] <= dims[k] as i64) {
             for k in 0..3 {
                 c[k] = c[k].clamp(0, dims[k] as i64 - 1);
@@ -753,7 +752,7 @@ pub fn insert_random(
                 }
                 x[k] = rng.random_range(a..b);
             }
-            let c = cell_of(x).unwrap();
+            let c = cell_of(x);
             let mut free = true;
             'search: for dz in -1..=1 {
                 for dy in -1..=1 {

@@ -247,6 +247,7 @@ pub fn load_state(path: &Path, body: &[u8], header: &Header, dem: &mut Dem) -> R
     if !consistent {
         return Err(i.bad("array lengths do not agree with each other or with the case's walls"));
     }
+    dem.particles_changed();
     dem.time = header.time;
     dem.steps = header.steps;
     dem.stats.collisions = header.collisions;

@@ -155,10 +155,8 @@ impl Series {
 
     fn row(&mut self, dem: &Dem) -> std::io::Result<()> {
         let e = diagnostics::kinetic_energy(dem);
+        let rot = diagnostics::rotational_energy(dem);
         let p = &dem.particles;
-        let rot: f64 = (0..p.len())
-            .map(|i| 0.5 * p.inertia[i] * p.omega[i].length_squared())
-            .sum();
         write!(
             self.file,
             "{},{:.10e},{:.10e},{:.10e},{},{},{},{},{:.6e},{:.6e}",
@@ -270,7 +268,7 @@ fn vtk_frame(dem: &Dem, out: &Path, pvd: &mut Vec<(f64, String)>) -> Result<()> 
 }
 
 /// Runs a case to the end (or to a signal or an instability) and writes its outputs.
-/// `case_text` is stored in checkpoints; `case_dir` resolves relative paths in the case.
+/// The case, as run, is stored in checkpoints; `case_dir` resolves relative paths in the case.
 pub fn run_case(
     case: &Case,
     case_dir: &Path,

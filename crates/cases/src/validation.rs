@@ -270,19 +270,36 @@ pub fn validate_head_on() -> Result<Validation> {
         log_y: true,
     });
     // Hertz: elastic contact time against Johnson's formula
-    let hertz = hertz_impact(1.0)?;
+    let hertz = hertz_impact(1.0, 1.0)?;
     v.checks.push(Check::relative(
         "Hertz elastic contact time, pair, v = 1 m/s [s]",
-        hertz.0,
-        hertz.1,
+        hertz.contact_time_measured,
+        hertz.contact_time_elastic,
         5e-3,
         "Hertz: t_c = 2.868 (m*^2/(R* E*^2 v))^(1/5) (Johnson, Contact Mechanics, 1985, sec. 11.4)",
     ));
+    for (e, speed) in [(0.5, 1.0), (0.5, 0.1), (0.9, 1.0), (0.9, 0.1)] {
+        let h = hertz_impact(speed, e)?;
+        v.checks.push(Check::relative(
+            format!("Hertz restitution, pair, e = {e}, v = {speed} m/s"),
+            h.restitution_measured,
+            e,
+            5e-3,
+            "Tsuji et al. (Powder Technol. 71, 1992): with eta ~ sqrt(S_n m*) the restitution does not depend on the impact speed; beta from ln e sets it to e",
+        ));
+    }
     Ok(v)
 }
 
-/// Elastic Hertz impact of two spheres at relative speed v: (measured, analytic) contact time.
-pub fn hertz_impact(v: f64) -> Result<(f64, f64)> {
+/// Hertz impact of two spheres at relative speed v with restitution e: measured restitution,
+/// measured contact time and, for e = 1, Johnson's elastic contact time.
+pub struct HertzImpact {
+    pub restitution_measured: f64,
+    pub contact_time_measured: f64,
+    pub contact_time_elastic: f64,
+}
+
+pub fn hertz_impact(v: f64, restitution: f64) -> Result<HertzImpact> {
     // the Hertz model takes Young's modulus instead of a spring stiffness
     let text = HEAD_ON
         .replace("stiffness = 1000.0       # N/m\n", "")
@@ -299,7 +316,7 @@ pub fn hertz_impact(v: f64) -> Result<(f64, f64)> {
         &[
             "contact.model=hertz".into(),
             "contact.youngs_modulus=1e7".into(),
-            "contact.restitution=1.0".into(),
+            format!("contact.restitution={restitution}"),
             "run.steps_per_contact=200".into(),
             format!("run.impact_velocity={v}"),
         ],
@@ -316,10 +333,11 @@ pub fn hertz_impact(v: f64) -> Result<(f64, f64)> {
     let p = &s.dem.particles;
     let m_eff = 0.5 * p.mass[0];
     let r_eff = 0.5 * p.radius[0];
-    Ok((
-        probe.contact_time.unwrap_or(f64::NAN),
-        h.elastic_contact_time(m_eff, r_eff, v),
-    ))
+    Ok(HertzImpact {
+        restitution_measured: probe.restitution.unwrap_or(f64::NAN),
+        contact_time_measured: probe.contact_time.unwrap_or(f64::NAN),
+        contact_time_elastic: h.elastic_contact_time(m_eff, r_eff, v),
+    })
 }
 
 /// A sphere launched sliding (no spin) on a floor with friction mu.
@@ -458,7 +476,7 @@ pub struct GasRun {
     pub energy_trace: Vec<(f64, f64)>,
 }
 
-pub fn elastic_gas(n: usize, collisions_per_particle: f64, threads_seed: u64) -> Result<GasRun> {
+pub fn elastic_gas(n: usize, collisions_per_particle: f64, seed: u64) -> Result<GasRun> {
     let d = 1e-3;
     let phi = 0.3;
     let l = (n as f64 * PI / 6.0 * d * d * d / phi).cbrt();
@@ -466,7 +484,7 @@ pub fn elastic_gas(n: usize, collisions_per_particle: f64, threads_seed: u64) ->
         r#"
 [run]
 name = "elastic-gas"
-seed = {threads_seed}
+seed = {seed}
 steps_per_contact = 50
 [output]
 vtk = false

@@ -53,11 +53,29 @@ fn restitution_converges_with_time_step() {
 #[test]
 fn hertz_contact_time_matches_johnson() {
     for v in [0.1, 1.0] {
-        let (measured, analytic) = hertz_impact(v).unwrap();
+        let h = hertz_impact(v, 1.0).unwrap();
+        let (measured, analytic) = (h.contact_time_measured, h.contact_time_elastic);
         assert!(
             (measured / analytic - 1.0).abs() < 5e-3,
             "v = {v}: {measured} vs {analytic}"
         );
+    }
+}
+
+/// Damped Hertz impact: the Tsuji-type damping eta ~ sqrt(S_n m*) gives a restitution that does
+/// not depend on the impact speed (Tsuji, Tanaka & Ishida, Powder Technol. 71, 1992); with beta
+/// from ln e it is the set e, within 0.5 % at 0.1 and 1 m/s.
+#[test]
+fn hertz_restitution_is_the_set_value_at_any_speed() {
+    for e in [0.5, 0.9] {
+        for v in [0.1, 1.0] {
+            let h = hertz_impact(v, e).unwrap();
+            assert!(
+                (h.restitution_measured / e - 1.0).abs() < 5e-3,
+                "e = {e}, v = {v}: {}",
+                h.restitution_measured
+            );
+        }
     }
 }
 

@@ -30,6 +30,23 @@ fn run_case_text(dir: &std::path::Path, case: &str) -> std::process::Output {
         .unwrap()
 }
 
+/// Runs `granflow run ARGS --out DIR`, asserts success and returns summary.json.
+fn run_ok(args: &[&str], dir: &std::path::Path) -> serde_json::Value {
+    let out = granflow()
+        .arg("run")
+        .args(args)
+        .arg("--out")
+        .arg(dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&std::fs::read(dir.join("summary.json")).unwrap()).unwrap()
+}
+
 fn run_expect_input_error(case: &str, must_name: &[&str]) {
     let out = run_case_text(&tmp("bad"), case);
     let stderr = String::from_utf8_lossy(&out.stderr);
@@ -90,24 +107,15 @@ fn bad_input_is_named_and_exits_2() {
 #[test]
 fn head_on_example_reports_restitution() {
     let dir = tmp("head-on");
-    let out = granflow()
-        .args([
-            "run",
-            examples().join("head-on.toml").to_str().unwrap(),
+    let head_on = examples().join("head-on.toml");
+    let s = run_ok(
+        &[
+            head_on.to_str().unwrap(),
             "--set",
             "contact.restitution=0.9",
-            "--out",
-        ])
-        .arg(&dir)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+        ],
+        &dir,
     );
-    let s: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(dir.join("summary.json")).unwrap()).unwrap();
     let e = s["results"]["restitution_measured"].as_f64().unwrap();
     let tc = s["results"]["contact_time_measured"].as_f64().unwrap();
     let tc0 = s["derived"]["contact_time"].as_f64().unwrap();
@@ -133,23 +141,15 @@ fn head_on_example_reports_restitution() {
 #[test]
 fn default_case_writes_outputs() {
     let dir = tmp("default");
-    let out = granflow()
-        .args([
-            "run",
+    run_ok(
+        &[
             "default",
             "--set",
             "run.steps=300",
             "--set",
             "output.vtk_every=100",
-            "--out",
-        ])
-        .arg(&dir)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+        ],
+        &dir,
     );
     for f in [
         "summary.json",

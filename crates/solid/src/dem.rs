@@ -104,12 +104,15 @@ pub struct Dem {
     pub timers: StepTimers,
     /// force the particles exert on each wall at the last evaluation, N
     pub wall_force: Vec<Vec3>,
+    /// how far outside the box a particle may be before it counts as escaped, m
+    /// (the largest wall excursion plus the largest radius; see [`Dem::particles_changed`])
+    escape_margin: f64,
     blocks: Vec<BlockBuffer>,
 }
 
 impl Dem {
     pub fn new(settings: DemSettings, particles: Particles, walls: Vec<PlaneWall>) -> Self {
-        Dem {
+        let mut dem = Dem {
             list: NeighbourList::new(settings.skin),
             settings,
             wall_contacts: vec![WallContacts::default(); walls.len()],
@@ -120,8 +123,21 @@ impl Dem {
             steps: 0,
             stats: ContactStats::default(),
             timers: StepTimers::default(),
+            escape_margin: 0.0,
             blocks: Vec::new(),
-        }
+        };
+        dem.particles_changed();
+        dem
+    }
+
+    /// Recomputes what is derived from the particle set (call after replacing particles).
+    pub fn particles_changed(&mut self) {
+        self.escape_margin = self
+            .walls
+            .iter()
+            .map(|w| w.motion.max_excursion())
+            .fold(0.0, f64::max)
+            + self.particles.max_radius();
     }
 
     /// Adds particles (pouring). The lists are rebuilt before the next force evaluation.
@@ -148,12 +164,13 @@ impl Dem {
         }
         self.list.offsets.resize(p.len() + 1, last);
         self.list.reference.clear();
+        self.particles_changed();
     }
 
     /// Forces at the current state; call once before the first step.
     pub fn initialize(&mut self) -> Result<()> {
         let domain = self.settings.domain;
-        let margin = self.escape_margin();
+        let margin = self.escape_margin;
         let p = &self.particles;
         if let Some(i) =
             (0..p.len()).find(|&i| !inside(&domain, margin, p.position[i], p.velocity[i]))
@@ -217,7 +234,7 @@ impl Dem {
         let dt = self.settings.dt;
         let half = 0.5 * dt;
         let domain = self.settings.domain;
-        let margin = self.escape_margin();
+        let margin = self.escape_margin;
         let limit = 0.25 * self.list.skin * self.list.skin;
         let valid_list = self.list.reference.len() == self.particles.len();
         let p = &mut self.particles;
@@ -264,15 +281,6 @@ impl Dem {
         }
         // forces, then the closing half-kick in the same pass over the particles
         self.compute_forces(half)
-    }
-
-    /// How far outside the box a particle may be before it counts as escaped, m.
-    fn escape_margin(&self) -> f64 {
-        self.walls
-            .iter()
-            .map(|w| w.motion.max_excursion())
-            .fold(0.0, f64::max)
-            + self.particles.max_radius()
     }
 
     fn escape_error(&self, i: usize) -> Error {

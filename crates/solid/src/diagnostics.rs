@@ -61,6 +61,14 @@ pub fn kinetic_energy(dem: &Dem) -> f64 {
     })
 }
 
+/// Rotational kinetic energy sum 1/2 I w^2, J.
+pub fn rotational_energy(dem: &Dem) -> f64 {
+    let p = &dem.particles;
+    chunked_sum(p.len(), |i| {
+        0.5 * p.inertia[i] * p.omega[i].length_squared()
+    })
+}
+
 /// The full energy budget at the current state.
 pub fn energies(dem: &Dem) -> Energies {
     let p = &dem.particles;
@@ -68,7 +76,7 @@ pub fn energies(dem: &Dem) -> Energies {
     let g = dem.settings.gravity;
     let mut e = Energies {
         kinetic: kinetic_energy(dem),
-        rotational: chunked_sum(n, |i| 0.5 * p.inertia[i] * p.omega[i].length_squared()),
+        rotational: rotational_energy(dem),
         gravitational: chunked_sum(n, |i| -p.mass[i] * g.dot(p.position[i])),
         ..Default::default()
     };

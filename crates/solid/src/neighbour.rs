@@ -164,19 +164,6 @@ impl NeighbourList {
         self.offsets[i] as usize..self.offsets[i + 1] as usize
     }
 
-    /// True when the list must be rebuilt before the next force evaluation.
-    pub fn needs_rebuild(&self, domain: &Domain, positions: &[Vec3]) -> bool {
-        if self.reference.len() != positions.len() {
-            return true;
-        }
-        let limit = 0.25 * self.skin * self.skin;
-        positions
-            .par_iter()
-            .with_min_len(BUILD_CHUNK)
-            .zip(self.reference.par_iter())
-            .any(|(&p, &r)| domain.separation(p, r).length_squared() > limit)
-    }
-
     /// Largest cell edge needed for these radii, m.
     pub fn interaction_range(radius: &[f64], charge: &[f64], long_range: &LongRange) -> f64 {
         let rmax = radius.iter().copied().fold(0.0, f64::max);

@@ -9,7 +9,7 @@
 //! Sinusoidal vibration: p(t) = p_0 + A sin(2 pi f t + phi) e, with the dimensionless
 //! acceleration Gamma = A (2 pi f)^2 / g (Faraday 1831; Burtally, King & Swift, Science 2002).
 
-use granflow_core::{STANDARD_GRAVITY, Vec3};
+use granflow_core::Vec3;
 use std::f64::consts::PI;
 
 /// Prescribed wall kinematics.
@@ -85,9 +85,6 @@ impl WallMotion {
         }
     }
 }
-
-/// Default g for Gamma when nothing else is known.
-pub const DEFAULT_G: f64 = STANDARD_GRAVITY;
 
 /// An infinite plane wall.
 #[derive(Debug, Clone, PartialEq)]
