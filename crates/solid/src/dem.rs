@@ -142,21 +142,8 @@ impl Dem {
 
     /// Adds particles (pouring). The lists are rebuilt before the next force evaluation.
     pub fn append(&mut self, more: &Particles) {
-        let p = &mut self.particles;
-        p.id.extend_from_slice(&more.id);
-        p.position.extend_from_slice(&more.position);
-        p.velocity.extend_from_slice(&more.velocity);
-        p.omega.extend_from_slice(&more.omega);
-        p.force.extend_from_slice(&more.force);
-        p.torque.extend_from_slice(&more.torque);
-        p.radius.extend_from_slice(&more.radius);
-        p.mass.extend_from_slice(&more.mass);
-        p.inertia.extend_from_slice(&more.inertia);
-        p.inv_mass.extend_from_slice(&more.inv_mass);
-        p.inv_inertia.extend_from_slice(&more.inv_inertia);
-        p.sqrt_mass.extend_from_slice(&more.sqrt_mass);
-        p.charge.extend_from_slice(&more.charge);
-        p.species.extend_from_slice(&more.species);
+        self.particles.extend(more);
+        let p = &self.particles;
         // keep the old rows, give the new particles empty rows; rebuilt before the next forces
         let last = *self.list.offsets.last().unwrap_or(&0);
         if self.list.offsets.is_empty() {

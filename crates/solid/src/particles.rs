@@ -76,6 +76,24 @@ impl Particles {
         self.species.push(species);
     }
 
+    /// Appends all particles of `more`.
+    pub fn extend(&mut self, more: &Particles) {
+        self.id.extend_from_slice(&more.id);
+        self.position.extend_from_slice(&more.position);
+        self.velocity.extend_from_slice(&more.velocity);
+        self.omega.extend_from_slice(&more.omega);
+        self.force.extend_from_slice(&more.force);
+        self.torque.extend_from_slice(&more.torque);
+        self.radius.extend_from_slice(&more.radius);
+        self.mass.extend_from_slice(&more.mass);
+        self.inertia.extend_from_slice(&more.inertia);
+        self.inv_mass.extend_from_slice(&more.inv_mass);
+        self.inv_inertia.extend_from_slice(&more.inv_inertia);
+        self.sqrt_mass.extend_from_slice(&more.sqrt_mass);
+        self.charge.extend_from_slice(&more.charge);
+        self.species.extend_from_slice(&more.species);
+    }
+
     /// Recomputes `inv_mass`, `inv_inertia` and `sqrt_mass` from `mass` and `inertia`.
     pub fn update_inverses(&mut self) {
         self.inv_mass = self.mass.iter().map(|m| 1.0 / m).collect();
