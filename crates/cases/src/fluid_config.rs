@@ -71,7 +71,36 @@ pub struct FluidConfig {
     /// write the velocity on the two centrelines at Ghia, Ghia & Shin's (1982) 17 points
     #[serde(default)]
     pub centrelines: bool,
+    /// lattice Boltzmann only: "d2q9" (2-D default), "d3q19" (3-D default) or "d3q27"
+    pub lattice: Option<String>,
+    /// lattice Boltzmann only: "trt" (default) or "bgk"
+    pub collision: Option<String>,
+    /// lattice Boltzmann only: TRT magic parameter Lambda, 3/16 (default) or 1/4 or any > 0
+    pub magic: Option<f64>,
+    /// lattice Boltzmann only: "f64" (default) or "f32"
+    pub precision: Option<String>,
+    /// lattice Boltzmann only: lattice Mach number U dt / (dx c_s) that sets the time step
+    /// (default 0.05 when neither fluid.tau nor run.dt is given)
+    pub mach: Option<f64>,
+    /// lattice Boltzmann only: relaxation time tau that sets the time step
+    pub tau: Option<f64>,
+    /// lattice Boltzmann only: refuse a Mach number above 0.1 or tau too close to 1/2
+    /// (default true)
+    pub check_lattice_limits: Option<bool>,
 }
+
+pub const LBM_KEYS: &[&str] = &[
+    "lattice",
+    "collision",
+    "magic",
+    "precision",
+    "mach",
+    "tau",
+    "check_lattice_limits",
+];
+pub const LATTICES: &[&str] = &["d2q9", "d3q19", "d3q27"];
+pub const COLLISIONS: &[&str] = &["trt", "bgk"];
+pub const PRECISIONS: &[&str] = &["f64", "f32"];
 
 fn default_convection() -> String {
     "central".into()
@@ -177,7 +206,64 @@ fn one_of(key: &str, value: &str, allowed: &[&str]) -> Result<()> {
 
 impl FluidConfig {
     pub fn validate(&self, case: &Case) -> Result<()> {
-        one_of("fluid.solver", &self.solver, &["cfd"])?;
+        one_of("fluid.solver", &self.solver, &["cfd", "lbm"])?;
+        let lbm = self.solver == "lbm";
+        let lbm_set = [
+            self.lattice.is_some(),
+            self.collision.is_some(),
+            self.magic.is_some(),
+            self.precision.is_some(),
+            self.mach.is_some(),
+            self.tau.is_some(),
+            self.check_lattice_limits.is_some(),
+        ];
+        if !lbm && let Some(i) = lbm_set.iter().position(|&b| b) {
+            return Err(Error::input(
+                format!("fluid.{}", LBM_KEYS[i]),
+                "(set)",
+                "a lattice Boltzmann key: it needs fluid.solver = \"lbm\"",
+            ));
+        }
+        if let Some(l) = &self.lattice {
+            one_of("fluid.lattice", l, LATTICES)?;
+        }
+        if let Some(c) = &self.collision {
+            one_of("fluid.collision", c, COLLISIONS)?;
+        }
+        if let Some(p) = &self.precision {
+            one_of("fluid.precision", p, PRECISIONS)?;
+        }
+        if let Some(m) = self.magic {
+            positive("fluid.magic", m)?;
+        }
+        if let Some(m) = self.mach {
+            positive("fluid.mach", m)?;
+        }
+        if let Some(t) = self.tau
+            && !(t > 0.5 && t.is_finite())
+        {
+            return Err(Error::input(
+                "fluid.tau",
+                t,
+                "the relaxation time must exceed 1/2 (viscosity (tau - 1/2) / 3 > 0)",
+            ));
+        }
+        let given = [
+            ("run.dt", case.run.dt.is_some()),
+            ("fluid.mach", self.mach.is_some()),
+            ("fluid.tau", self.tau.is_some()),
+        ];
+        let set: Vec<&str> = given.iter().filter(|g| g.1).map(|g| g.0).collect();
+        if lbm && set.len() > 1 {
+            return Err(Error::input(
+                set[1],
+                "(set)",
+                format!(
+                    "{} already fixes the lattice time step: give one of run.dt, fluid.mach, fluid.tau",
+                    set[0]
+                ),
+            ));
+        }
         positive("fluid.density", self.density)?;
         positive("fluid.viscosity", self.viscosity)?;
         non_negative("fluid.bulk_viscosity", self.bulk_viscosity)?;
@@ -278,6 +364,13 @@ impl FluidConfig {
                 return Err(Error::input(key, name, "a 2-D grid has no z faces"));
             }
             one_of(&format!("{key}.kind"), &b.kind, BOUNDARY_KINDS)?;
+            if lbm && b.kind == "free-slip" {
+                return Err(Error::input(
+                    format!("{key}.kind"),
+                    "\"free-slip\"",
+                    "the lattice Boltzmann solver has no free-slip wall: use no-slip, inflow, outflow or periodic",
+                ));
+            }
             finite3(&format!("{key}.velocity"), b.velocity)?;
             if !b.pressure.is_finite() {
                 return Err(Error::input(

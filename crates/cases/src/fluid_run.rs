@@ -115,13 +115,13 @@ pub fn settings(case: &Case) -> Result<CfdSettings> {
     })
 }
 
-fn fluid_of(case: &Case) -> Result<&FluidConfig> {
+pub(crate) fn fluid_of(case: &Case) -> Result<&FluidConfig> {
     case.fluid
         .as_ref()
         .ok_or_else(|| Error::input("fluid", "(missing)", "not a fluid case"))
 }
 
-fn length_scale(case: &Case, fluid: &FluidConfig, grid: &Grid) -> f64 {
+pub(crate) fn length_scale(case: &Case, fluid: &FluidConfig, grid: &Grid) -> f64 {
     fluid.reference_length.unwrap_or_else(|| {
         (0..grid.dim)
             .map(|a| case.domain.hi[a] - case.domain.lo[a])
@@ -131,7 +131,7 @@ fn length_scale(case: &Case, fluid: &FluidConfig, grid: &Grid) -> f64 {
 
 /// U: the reference velocity, else the largest boundary or initial speed, else the
 /// centreline speed G L^2 / (8 rho nu) of a flow driven by the pressure gradient G, else 1 m/s.
-fn velocity_scale(case: &Case, fluid: &FluidConfig, grid: &Grid) -> f64 {
+pub(crate) fn velocity_scale(case: &Case, fluid: &FluidConfig, grid: &Grid) -> f64 {
     if let Some(u) = fluid.reference_velocity {
         return u;
     }
@@ -326,6 +326,9 @@ pub fn run_fluid_case(
     opts: &RunOptions,
     observer: &mut dyn Observer,
 ) -> Result<Outcome> {
+    if fluid_of(case)?.solver == "lbm" {
+        return crate::lbm_run::run_lbm_case(case, opts, observer);
+    }
     let wall_start = Instant::now();
     std::fs::create_dir_all(&opts.out).map_err(io_err(&opts.out))?;
     let case_text = toml::to_string(case).map_err(|e| Error::io("case", e))?;

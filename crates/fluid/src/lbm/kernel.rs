@@ -1,0 +1,359 @@
+//! The fused stream-collide kernel (pull pattern, two lattices, structure of arrays).
+//!
+//! One update of a fluid cell x reads the post-collision populations of its neighbours,
+//! f_q(x, t) = f*_q(x - c_q, t - 1) (streaming as a pull), and relaxes them with the
+//! two-relaxation-time operator of Ginzburg, Verhaeghe & d'Humieres (2008), Commun. Comput.
+//! Phys. 3:427:
+//!
+//!   f*_q = f_q - w+ (f+_q - f+eq_q) - w- (f-_q - f-eq_q) + S+_q + S-_q
+//!
+//! with f+-_q = (f_q +- f_qbar) / 2 the symmetric and antisymmetric parts, the second-order
+//! compressible equilibrium f_eq = w_q rho (1 + 3 c.u + 9/2 (c.u)^2 - 3/2 u^2) split the same
+//! way, and Guo, Zheng & Shi's (2002), Phys. Rev. E 65:046308 forcing: u = (sum c f + F/2) /
+//! rho, S_q = (1 - w/2) w_q [3 (c - u) + 9 (c.u) c].F, whose even part relaxes with w+ and odd
+//! part with w-. BGK is the case w+ = w-.
+//!
+//! The x-loop is split into chunks of `W` cells held in local arrays, so that every
+//! arithmetic line is a loop over lanes that the compiler turns into vector instructions;
+//! no modulo or neighbour test stays in the loop (the ghost layers and the boundary links of
+//! [`super::boundary`] are filled before the sweep). A chunk of one cell finishes each row,
+//! computing exactly the same operations in the same order, so results do not depend on the
+//! vector width or the thread count.
+
+use super::lattice::{Lattice, Real};
+
+/// A contiguous run of fluid cells along x: `len` cells from padded index `start`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Run {
+    pub start: usize,
+    pub len: usize,
+}
+
+/// The constants of one sweep, in the kernel's precision.
+#[derive(Debug, Clone, Copy)]
+pub struct Coefficients<T> {
+    /// symmetric (viscous) relaxation rate 1 / tau+
+    pub omega_plus: T,
+    /// antisymmetric relaxation rate 1 / tau-
+    pub omega_minus: T,
+    /// body force density F (lattice units), and F / 2
+    pub force: [T; 3],
+    pub half_force: [T; 3],
+    /// (1 - w+/2) and (1 - w-/2): the Guo source factors
+    pub source_plus: T,
+    pub source_minus: T,
+}
+
+/// Pointer to the destination lattice, shared by the threads of one sweep: every cell is
+/// written by exactly one task (the runs are disjoint), which makes the writes race free.
+#[derive(Clone, Copy)]
+pub struct Dst<T>(pub *mut T);
+unsafe impl<T> Send for Dst<T> {}
+unsafe impl<T> Sync for Dst<T> {}
+
+/// Largest velocity count of the supported sets (D3Q27).
+const QMAX: usize = 27;
+
+/// Updates the runs of `runs`: pulls from `src`, collides, writes to `dst`.
+///
+/// # Safety
+/// `dst` must point to a lattice of the same size as `src`, and no other thread may write
+/// the cells of `runs` concurrently. `offsets[q]` must keep every pulled index inside `src`
+/// (true for interior cells of a lattice with one ghost layer).
+#[inline(always)]
+pub unsafe fn sweep_runs<L: Lattice, T: Real, const W: usize, const NT: Store>(
+    stream: bool,
+    runs: &[Run],
+    src: &[T],
+    dst: Dst<T>,
+    plane: usize,
+    offsets: &[usize; QMAX],
+    k: &Coefficients<T>,
+) {
+    for run in runs {
+        let mut x = 0;
+        // single cells up to the first line-aligned chunk
+        while x < run.len && (run.start + x) % W != 0 {
+            unsafe { chunk::<L, T, 1, NT>(false, src, dst, plane, offsets, run.start + x, k) };
+            x += 1;
+        }
+        while x + W <= run.len {
+            unsafe { chunk::<L, T, W, NT>(stream, src, dst, plane, offsets, run.start + x, k) };
+            x += W;
+        }
+        while x < run.len {
+            unsafe { chunk::<L, T, 1, NT>(false, src, dst, plane, offsets, run.start + x, k) };
+            x += 1;
+        }
+    }
+}
+
+/// How a chunk writes its populations: ordinary stores, or non-temporal full-line stores
+/// that skip the read-for-ownership of the destination line (a third of the memory traffic
+/// of a two-lattice update).
+pub type Store = u8;
+pub const PLAIN: Store = 0;
+pub const STREAM_AVX512: Store = 1;
+
+/// Writes one chunk of `W` values (64 bytes for the streaming variants, line aligned).
+#[inline(always)]
+unsafe fn store<T: Real, const W: usize, const NT: Store>(nt: bool, dst: *mut T, v: &[T; W]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::*;
+        if nt && NT == STREAM_AVX512 && W * std::mem::size_of::<T>() == 64 {
+            // SAFETY: dst is 64-byte aligned (caller), the CPU has AVX-512F (dispatch)
+            unsafe {
+                let x = _mm512_loadu_si512(v.as_ptr() as *const __m512i);
+                _mm512_stream_si512(dst as *mut __m512i, x);
+            }
+            return;
+        }
+    }
+    // SAFETY: dst is valid for W values (caller)
+    unsafe { std::ptr::copy_nonoverlapping(v.as_ptr(), dst, W) };
+}
+
+/// Repeats `$body` with `$q` bound to 0, 1, ..., 26 while `$q < $n`: a loop over the
+/// velocities unrolled by construction, so that every lattice constant folds into the code.
+macro_rules! unroll {
+    ($q:ident in $from:literal .. $n:expr => $body:block) => {
+        unroll!(@ $q, $from, $n, $body; 0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17 18 19 20 21 22 23 24 25 26)
+    };
+    (@ $q:ident, $from:literal, $n:expr, $body:block; $($i:literal)*) => {
+        $(
+            #[allow(clippy::reversed_empty_ranges, unused_comparisons)]
+            if $i >= $from && $i < $n {
+                let $q: usize = $i;
+                $body
+            }
+        )*
+    };
+}
+
+/// One chunk of `W` cells from padded index `cell`; see [`pull_offsets`] for `offsets`.
+#[inline(always)]
+unsafe fn chunk<L: Lattice, T: Real, const W: usize, const NT: Store>(
+    nt: bool,
+    src: &[T],
+    dst: Dst<T>,
+    plane: usize,
+    offsets: &[usize; QMAX],
+    cell: usize,
+    k: &Coefficients<T>,
+) {
+    let h = (L::Q - 1) / 2;
+    let mut f = [[T::ZERO; W]; QMAX];
+    unroll!(q in 0..L::Q => {
+        // pulled index: q * plane + cell - c_q . strides = cell + offsets[q] - plane
+        let s = cell + offsets[q] - plane;
+        debug_assert!(s + W <= src.len());
+        // SAFETY: interior cells pull from inside the padded lattice (caller's contract)
+        let v = unsafe { src.get_unchecked(s..s + W) };
+        f[q].copy_from_slice(v);
+    });
+    // moments: density and momentum
+    let mut rho = [T::ZERO; W];
+    let mut j = [[T::ZERO; W]; 3];
+    unroll!(q in 0..L::Q => {
+        for l in 0..W {
+            rho[l] += f[q][l];
+        }
+        for (a, ja) in j.iter_mut().enumerate().take(L::D) {
+            match L::C[q][a] {
+                1 => {
+                    for l in 0..W {
+                        ja[l] += f[q][l];
+                    }
+                }
+                -1 => {
+                    for l in 0..W {
+                        ja[l] = ja[l] - f[q][l];
+                    }
+                }
+                _ => {}
+            }
+        }
+    });
+    let one = T::of(1.0);
+    let three = T::of(3.0);
+    let nine_half = T::of(4.5);
+    let three_half = T::of(1.5);
+    let half = T::of(0.5);
+    let mut u = [[T::ZERO; W]; 3];
+    let mut usq = [T::ZERO; W];
+    let mut uf = [T::ZERO; W];
+    for l in 0..W {
+        let inv = one / rho[l];
+        for a in 0..L::D {
+            u[a][l] = (j[a][l] + k.half_force[a]) * inv;
+        }
+        let mut s = u[0][l] * u[0][l];
+        for ua in u.iter().take(L::D).skip(1) {
+            s += ua[l] * ua[l];
+        }
+        usq[l] = three_half * s;
+        let mut d = u[0][l] * k.force[0];
+        for (ua, fa) in u.iter().zip(k.force).take(L::D).skip(1) {
+            d += ua[l] * fa;
+        }
+        uf[l] = three * d;
+    }
+    let out = dst.0;
+    // rest population: purely symmetric
+    {
+        let w0 = T::of(L::W[0]);
+        let mut o = [T::ZERO; W];
+        for l in 0..W {
+            let eq = w0 * rho[l] * (one - usq[l]);
+            o[l] = f[0][l] - k.omega_plus * (f[0][l] - eq) - k.source_plus * w0 * uf[l];
+        }
+        unsafe { store::<T, W, NT>(nt, out.add(cell), &o) };
+    }
+    unroll!(q in 1..h + 1 => {
+        let qb = q + h;
+        let w = T::of(L::W[q]);
+        let w3 = T::of(3.0 * L::W[q]);
+        let w9 = T::of(9.0 * L::W[q]);
+        let c = L::C[q];
+        let mut cu = [T::ZERO; W];
+        let mut cf = T::ZERO;
+        let mut first = true;
+        for a in 0..L::D {
+            match c[a] {
+                1 => {
+                    for l in 0..W {
+                        cu[l] = if first { u[a][l] } else { cu[l] + u[a][l] };
+                    }
+                    cf = if first { k.force[a] } else { cf + k.force[a] };
+                    first = false;
+                }
+                -1 => {
+                    for l in 0..W {
+                        cu[l] = if first { -u[a][l] } else { cu[l] - u[a][l] };
+                    }
+                    cf = if first { -k.force[a] } else { cf - k.force[a] };
+                    first = false;
+                }
+                _ => {}
+            }
+        }
+        let mut oq = [T::ZERO; W];
+        let mut ob = [T::ZERO; W];
+        for l in 0..W {
+            let fp = half * (f[q][l] + f[qb][l]);
+            let fm = half * (f[q][l] - f[qb][l]);
+            let eqp = w * rho[l] * (one + nine_half * cu[l] * cu[l] - usq[l]);
+            let eqm = w3 * rho[l] * cu[l];
+            let np = k.omega_plus * (fp - eqp);
+            let nm = k.omega_minus * (fm - eqm);
+            // Guo source, even and odd parts (exact zeros without a body force)
+            let sp = k.source_plus * (w9 * cu[l] * cf - w * uf[l]);
+            let sm = k.source_minus * w3 * cf;
+            oq[l] = f[q][l] - np - nm + sp + sm;
+            ob[l] = f[qb][l] - np + nm + sp - sm;
+        }
+        // SAFETY: the chunk's cells belong to this task (caller's contract)
+        unsafe {
+            store::<T, W, NT>(nt, out.add(q * plane + cell), &oq);
+            store::<T, W, NT>(nt, out.add(qb * plane + cell), &ob);
+        }
+    });
+}
+
+/// Pull offsets biased by one plane so they stay unsigned: the population q pulled into cell
+/// x sits at `x + offsets[q] - plane = q * plane + x - c_q . strides`.
+pub fn pull_offsets<L: Lattice>(plane: usize, strides: [usize; 3]) -> [usize; QMAX] {
+    let mut o = [0usize; QMAX];
+    for (q, oq) in o.iter_mut().enumerate().take(L::Q) {
+        let c = L::C[q];
+        let shift: isize = (0..3).map(|a| c[a] as isize * strides[a] as isize).sum();
+        *oq = ((q + 1) as isize * plane as isize - shift) as usize;
+    }
+    o
+}
+
+/// The sweep compiled for AVX-512; `stream` selects non-temporal stores.
+///
+/// # Safety
+/// As [`sweep_runs`], and the CPU must support AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+pub unsafe fn sweep_avx512<L: Lattice, T: Real, const W: usize>(
+    stream: bool,
+    runs: &[Run],
+    src: &[T],
+    dst: Dst<T>,
+    plane: usize,
+    offsets: &[usize; QMAX],
+    k: &Coefficients<T>,
+) {
+    unsafe {
+        sweep_runs::<L, T, W, STREAM_AVX512>(stream, runs, src, dst, plane, offsets, k);
+        // order the weakly ordered streaming stores before the tasks join
+        std::arch::x86_64::_mm_sfence();
+    }
+}
+
+/// The widest instruction set this CPU offers for the kernel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Isa {
+    Avx512,
+    Baseline,
+}
+
+impl Isa {
+    /// AVX-512 where the CPU has it (`GRANFLOW_ISA=baseline` forces the portable kernel).
+    pub fn detect() -> Isa {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::env::var("GRANFLOW_ISA").as_deref() != Ok("baseline")
+                && is_x86_feature_detected!("avx512f")
+            {
+                return Isa::Avx512;
+            }
+        }
+        Isa::Baseline
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Isa::Avx512 => "avx512",
+            Isa::Baseline => "baseline",
+        }
+    }
+}
+
+/// Sweeps `runs` with the chosen instruction set: chunks of one cache line (8 f64 or
+/// 16 f32) on AVX-512, of one 16-byte vector on the portable path.
+///
+/// # Safety
+/// As [`sweep_runs`]; `isa` must come from [`Isa::detect`].
+#[inline]
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn sweep<L: Lattice, T: Real>(
+    isa: Isa,
+    stream: bool,
+    runs: &[Run],
+    src: &[T],
+    dst: Dst<T>,
+    plane: usize,
+    offsets: &[usize; QMAX],
+    k: &Coefficients<T>,
+) {
+    let single = std::mem::size_of::<T>() == 4;
+    unsafe {
+        match (isa, single) {
+            #[cfg(target_arch = "x86_64")]
+            (Isa::Avx512, false) => {
+                sweep_avx512::<L, T, 8>(stream, runs, src, dst, plane, offsets, k)
+            }
+            #[cfg(target_arch = "x86_64")]
+            (Isa::Avx512, true) => {
+                sweep_avx512::<L, T, 16>(stream, runs, src, dst, plane, offsets, k)
+            }
+            (_, false) => sweep_runs::<L, T, 2, PLAIN>(false, runs, src, dst, plane, offsets, k),
+            (_, true) => sweep_runs::<L, T, 4, PLAIN>(false, runs, src, dst, plane, offsets, k),
+        }
+    }
+}

@@ -1,0 +1,645 @@
+//! Lattice Boltzmann: the discrete-velocity Boltzmann equation on a cubic lattice,
+//!
+//!   f_q(x + c_q, t + 1) = f_q(x, t) + Omega_q(f) + S_q        (lattice units, dx = dt = 1)
+//!
+//! with the velocity sets D2Q9, D3Q19 and D3Q27 ([`lattice`]), BGK (Bhatnagar, Gross & Krook
+//! 1954; Qian et al. 1992) or two-relaxation-time collision (Ginzburg et al. 2008) with Guo
+//! forcing, in a fused pull stream-collide kernel ([`kernel`]). The kinematic viscosity is
+//! nu = c_s^2 (tau - 1/2) with c_s^2 = 1/3; TRT sets tau- from the "magic" parameter
+//! Lambda = (tau+ - 1/2)(tau- - 1/2): 3/16 puts the bounce-back wall exactly halfway for
+//! Poiseuille flow, 1/4 gives the widest stability (Ginzburg 2008; Krueger et al. 2017,
+//! "The Lattice Boltzmann Method", sections 10.6-10.7).
+//!
+//! Boundaries act on the links that cross them, before each sweep ([`boundary`]):
+//! - halfway bounce-back on solid cells (faces and obstacle masks), with Ladd's (1994),
+//!   J. Fluid Mech. 271:285, momentum term 2 w_q rho_w (c_q . u_w) / c_s^2 for moving walls;
+//! - velocity inflow: the same moving-wall bounce-back with the inflow velocity;
+//! - pressure outflow: anti-bounce-back with a prescribed density (Krueger et al. 2017,
+//!   eq. 5.53), the wall velocity extrapolated from the two nearest fluid cells;
+//! - periodic faces through a ghost layer copied before the sweep.
+//!
+//! Physical units stay outside: [`units::LatticeUnits`] converts to and from SI.
+
+pub mod boundary;
+pub mod buffer;
+pub mod kernel;
+pub mod lattice;
+pub mod units;
+
+use buffer::AlignedBuf;
+use granflow_core::{Error, Result};
+use kernel::{Coefficients, Dst, Isa, Run, pull_offsets};
+use lattice::{D2Q9, D3Q19, D3Q27, Lattice, Real};
+use rayon::prelude::*;
+
+/// The collision operator.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Collision {
+    /// single relaxation time tau
+    Bgk,
+    /// two relaxation times with the magic parameter Lambda = (tau+ - 1/2)(tau- - 1/2)
+    Trt { magic: f64 },
+}
+
+impl Collision {
+    /// The antisymmetric relaxation time tau- for the symmetric one `tau`.
+    pub fn tau_minus(self, tau: f64) -> f64 {
+        match self {
+            Collision::Bgk => tau,
+            Collision::Trt { magic } => 0.5 + magic / (tau - 0.5),
+        }
+    }
+}
+
+/// A face of the lattice domain, in lattice units.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LbmBoundary {
+    Periodic,
+    /// halfway bounce-back; a moving wall when `velocity` is not zero (lattice units)
+    Wall {
+        velocity: [f64; 3],
+    },
+    /// bounce-back with the momentum term of the prescribed velocity (lattice units)
+    Inflow {
+        velocity: [f64; 3],
+    },
+    /// anti-bounce-back at the prescribed density (lattice units, 1 = reference)
+    Outflow {
+        density: f64,
+    },
+}
+
+/// Everything that fixes a lattice Boltzmann run, in lattice units.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LbmSettings {
+    /// cells per axis; a 2-D lattice has `cells[2] == 1`
+    pub cells: [usize; 3],
+    pub dim: usize,
+    /// symmetric relaxation time tau (tau+ for TRT): nu = (tau - 1/2) / 3
+    pub tau: f64,
+    pub collision: Collision,
+    /// body force density F (lattice units), uniform
+    pub force: [f64; 3],
+    /// `boundaries[axis][0 = lo, 1 = hi]`
+    pub boundaries: [[LbmBoundary; 2]; 3],
+}
+
+impl LbmSettings {
+    /// The lattice kinematic viscosity (tau - 1/2) / 3.
+    pub fn viscosity(&self) -> f64 {
+        (self.tau - 0.5) / 3.0
+    }
+}
+
+/// Cell kind tags of the padded lattice.
+pub(crate) const FLUID: u8 = 0;
+pub(crate) const GHOST: u8 = 1;
+/// first boundary tag: `BOUNDARY + 2 * axis + side` for the faces, `OBSTACLE` for masks
+pub(crate) const BOUNDARY: u8 = 2;
+pub(crate) const OBSTACLE: u8 = BOUNDARY + 6;
+/// row padding, never read
+pub(crate) const PAD: u8 = 255;
+
+/// A lattice Boltzmann fluid on velocity set `L` in precision `T`.
+pub struct Lbm<L: Lattice, T: Real> {
+    pub settings: LbmSettings,
+    /// padded size per axis: one ghost layer on each side of every active axis, and along x
+    /// a lead of one cache line (the ghost is its last cell) so that rows start aligned
+    pub(crate) padded: [usize; 3],
+    /// padded coordinate of the first interior cell per axis
+    pub(crate) first: [usize; 3],
+    pub(crate) strides: [usize; 3],
+    /// values per population, rounded up to a multiple of 64 values
+    pub(crate) plane: usize,
+    /// post-collision populations `f[q * plane + cell]`
+    pub(crate) f: AlignedBuf<T>,
+    scratch: AlignedBuf<T>,
+    pub(crate) tag: Vec<u8>,
+    /// interior obstacle cells (i + nx (j + ny k))
+    obstacle: Vec<bool>,
+    runs: Vec<Run>,
+    interior_fluid_cells: usize,
+    pub(crate) links: boundary::Links<T>,
+    offsets: [usize; 27],
+    isa: Isa,
+    /// non-temporal stores: on for lattices too large for the caches
+    pub stream_stores: bool,
+    pub steps: u64,
+    _lattice: std::marker::PhantomData<L>,
+}
+
+impl<L: Lattice, T: Real> Lbm<L, T> {
+    pub fn new(settings: LbmSettings) -> Result<Self> {
+        if settings.dim != L::D {
+            return Err(Error::input(
+                "fluid.lattice",
+                format!("\"{}\"", L::NAME),
+                format!("a {}-D velocity set on a {}-D grid", L::D, settings.dim),
+            ));
+        }
+        if !(settings.tau > 0.5 && settings.tau.is_finite()) {
+            return Err(Error::input(
+                "fluid.tau",
+                settings.tau,
+                "the relaxation time must exceed 1/2 (nu = (tau - 1/2) / 3 > 0)",
+            ));
+        }
+        if let Collision::Trt { magic } = settings.collision
+            && !(magic > 0.0 && magic.is_finite())
+        {
+            return Err(Error::input(
+                "fluid.magic",
+                magic,
+                "the TRT magic parameter must be positive",
+            ));
+        }
+        for a in 0..settings.dim {
+            for side in 0..2 {
+                let periodic = settings.boundaries[a][side] == LbmBoundary::Periodic;
+                let other = settings.boundaries[a][1 - side] == LbmBoundary::Periodic;
+                if periodic != other {
+                    return Err(Error::input(
+                        "fluid.boundary",
+                        format!("axis {a}"),
+                        "a periodic face needs a periodic opposite face",
+                    ));
+                }
+            }
+        }
+        let lead = buffer::ALIGN / std::mem::size_of::<T>();
+        let n = settings.cells;
+        let mut padded = [1usize; 3];
+        let mut first = [0usize; 3];
+        for a in 0..settings.dim {
+            first[a] = if a == 0 { lead } else { 1 };
+            padded[a] = if a == 0 {
+                (lead + n[0] + 1).div_ceil(lead) * lead
+            } else {
+                n[a] + 2
+            };
+        }
+        let strides = [1, padded[0], padded[0] * padded[1]];
+        let cells = padded[0] * padded[1] * padded[2];
+        let plane = cells.div_ceil(64) * 64;
+        let total = plane
+            .checked_mul(L::Q)
+            .filter(|&t| t < isize::MAX as usize / 16);
+        let Some(total) = total else {
+            return Err(Error::input(
+                "grid.cells",
+                format!("{:?}", &settings.cells[..settings.dim]),
+                "too many cells for one lattice",
+            ));
+        };
+        let n_int = settings.cells.iter().product();
+        let mut lbm = Lbm {
+            offsets: pull_offsets::<L>(plane, strides),
+            settings,
+            padded,
+            first,
+            strides,
+            plane,
+            f: AlignedBuf::zeroed(total),
+            scratch: AlignedBuf::zeroed(total),
+            tag: vec![FLUID; cells],
+            obstacle: vec![false; n_int],
+            runs: Vec::new(),
+            interior_fluid_cells: 0,
+            links: boundary::Links::default(),
+            isa: Isa::detect(),
+            stream_stores: stream_by_default(2 * total * std::mem::size_of::<T>()),
+            steps: 0,
+            _lattice: std::marker::PhantomData,
+        };
+        lbm.build_topology();
+        lbm.set_equilibrium(&|_| (1.0, [0.0; 3]));
+        Ok(lbm)
+    }
+
+    /// Padded index of interior cell (i, j, k).
+    #[inline]
+    pub fn cell(&self, i: usize, j: usize, k: usize) -> usize {
+        let g = self.first;
+        (i + g[0]) + self.strides[1] * (j + g[1]) + self.strides[2] * (k + g[2])
+    }
+
+    fn interior_coords(&self) -> impl Iterator<Item = [usize; 3]> + use<L, T> {
+        let n = self.settings.cells;
+        (0..n[2]).flat_map(move |k| (0..n[1]).flat_map(move |j| (0..n[0]).map(move |i| [i, j, k])))
+    }
+
+    /// Marks interior cells as solid obstacles (resting, halfway bounce-back) where
+    /// `solid([i, j, k])` holds, and rebuilds the runs and boundary links.
+    pub fn set_obstacles(&mut self, solid: &dyn Fn([usize; 3]) -> bool) {
+        let coords: Vec<[usize; 3]> = self.interior_coords().collect();
+        for (o, c) in self.obstacle.iter_mut().zip(coords) {
+            *o = solid(c);
+        }
+        self.build_topology();
+    }
+
+    fn build_topology(&mut self) {
+        let s = &self.settings;
+        let (dim, n, p) = (s.dim, s.cells, self.padded);
+        let _ = p;
+        // tags
+        for z in 0..p[2] {
+            for y in 0..p[1] {
+                for x in 0..p[0] {
+                    let pc = [x, y, z];
+                    let g = self.first;
+                    let mut outside: Vec<(usize, usize)> = Vec::new();
+                    let mut pad = false;
+                    for a in 0..dim {
+                        if pc[a] + 1 == g[a] {
+                            outside.push((a, 0));
+                        } else if pc[a] == g[a] + n[a] {
+                            outside.push((a, 1));
+                        } else if pc[a] < g[a] || pc[a] > g[a] + n[a] {
+                            pad = true;
+                        }
+                    }
+                    let idx = x + self.strides[1] * y + self.strides[2] * z;
+                    self.tag[idx] = if pad {
+                        PAD
+                    } else if outside.is_empty() {
+                        let i = (pc[0] - g[0]) + n[0] * ((pc[1] - g[1]) + n[1] * (pc[2] - g[2]));
+                        if self.obstacle[i] { OBSTACLE } else { FLUID }
+                    } else {
+                        boundary::ghost_tag(&s.boundaries, &outside)
+                    };
+                }
+            }
+        }
+        // runs of fluid cells along x
+        self.runs.clear();
+        for k in 0..n[2] {
+            for j in 0..n[1] {
+                let row = self.cell(0, j, k);
+                let mut i = 0;
+                while i < n[0] {
+                    if self.tag[row + i] != FLUID {
+                        i += 1;
+                        continue;
+                    }
+                    let start = i;
+                    while i < n[0] && self.tag[row + i] == FLUID {
+                        i += 1;
+                    }
+                    self.runs.push(Run {
+                        start: row + start,
+                        len: i - start,
+                    });
+                }
+            }
+        }
+        self.interior_fluid_cells = self.runs.iter().map(|r| r.len).sum();
+        self.links = boundary::Links::build::<L>(self);
+    }
+
+    /// Sets every fluid cell to the equilibrium of `init([i, j, k]) = (density, velocity)`
+    /// (lattice units), shifted by F / (2 rho) so that the velocity read back is `velocity`.
+    pub fn set_equilibrium(&mut self, init: &dyn Fn([usize; 3]) -> (f64, [f64; 3])) {
+        let force = self.settings.force;
+        for c in self.interior_coords().collect::<Vec<_>>() {
+            let (rho, u) = init(c);
+            let u: [f64; 3] = std::array::from_fn(|a| u[a] + 0.5 * force[a] / rho);
+            let cell = self.cell(c[0], c[1], c[2]);
+            for q in 0..L::Q {
+                self.f[q * self.plane + cell] = T::of(equilibrium::<L>(q, rho, u));
+            }
+        }
+    }
+
+    /// One time step: boundary links, then the fused stream-collide sweep.
+    pub fn step(&mut self) {
+        boundary::fill(self);
+        let s = &self.settings;
+        let tau_m = s.collision.tau_minus(s.tau);
+        let (wp, wm) = (1.0 / s.tau, 1.0 / tau_m);
+        let k = Coefficients {
+            omega_plus: T::of(wp),
+            omega_minus: T::of(wm),
+            force: std::array::from_fn(|a| T::of(s.force[a])),
+            half_force: std::array::from_fn(|a| T::of(0.5 * s.force[a])),
+            source_plus: T::of(1.0 - 0.5 * wp),
+            source_minus: T::of(1.0 - 0.5 * wm),
+        };
+        let dst = Dst(self.scratch.as_mut_ptr());
+        let (src, plane, offsets, isa) = (&self.f[..], self.plane, &self.offsets, self.isa);
+        let per_task = (self.runs.len() / (8 * rayon::current_num_threads())).max(1);
+        let stream = self.stream_stores;
+        let sweep = |runs: &[Run]| {
+            // SAFETY: the runs are disjoint sets of interior cells, each written by one task;
+            // interior cells pull only from inside the padded lattice.
+            unsafe { kernel::sweep::<L, T>(isa, stream, runs, src, dst, plane, offsets, &k) }
+        };
+        // small lattices are not worth the threads' start-up
+        if self.interior_fluid_cells < 1 << 15 {
+            sweep(&self.runs);
+        } else {
+            self.runs.par_chunks(per_task).for_each(sweep);
+        }
+        std::mem::swap(&mut self.f, &mut self.scratch);
+        self.steps += 1;
+    }
+
+    /// Density and velocity (lattice units) of the padded cell `cell`, from its
+    /// post-collision populations: rho = sum f*, u = (sum c f* - F/2) / rho.
+    #[inline]
+    pub(crate) fn moments(&self, cell: usize) -> (f64, [f64; 3]) {
+        let mut rho = 0.0;
+        let mut j = [0.0; 3];
+        for q in 0..L::Q {
+            let v = self.f[q * self.plane + cell].f64();
+            rho += v;
+            for (a, ja) in j.iter_mut().enumerate() {
+                *ja += L::C[q][a] as f64 * v;
+            }
+        }
+        let u = std::array::from_fn(|a| (j[a] - 0.5 * self.settings.force[a]) / rho);
+        (rho, u)
+    }
+
+    /// Density and velocity of every interior cell, index i + nx (j + ny k); obstacle
+    /// cells read (1, 0).
+    pub fn fields(&self) -> (Vec<f64>, Vec<[f64; 3]>) {
+        let n = self.settings.cells;
+        let rows: Vec<(Vec<f64>, Vec<[f64; 3]>)> = (0..n[1] * n[2])
+            .into_par_iter()
+            .map(|r| {
+                let (j, k) = (r % n[1], r / n[1]);
+                let mut rho = Vec::with_capacity(n[0]);
+                let mut u = Vec::with_capacity(n[0]);
+                for i in 0..n[0] {
+                    let c = self.cell(i, j, k);
+                    let (d, v) = if self.tag[c] == FLUID {
+                        self.moments(c)
+                    } else {
+                        (1.0, [0.0; 3])
+                    };
+                    rho.push(d);
+                    u.push(v);
+                }
+                (rho, u)
+            })
+            .collect();
+        let mut rho = Vec::with_capacity(n.iter().product());
+        let mut u = Vec::with_capacity(n.iter().product());
+        for (r, v) in rows {
+            rho.extend(r);
+            u.extend(v);
+        }
+        (rho, u)
+    }
+
+    /// Total mass sum rho over the fluid cells (lattice units), summed in a fixed order.
+    pub fn mass(&self) -> f64 {
+        let per_run: Vec<f64> = self
+            .runs
+            .par_iter()
+            .map(|r| {
+                let mut m = 0.0;
+                for c in r.start..r.start + r.len {
+                    for q in 0..L::Q {
+                        m += self.f[q * self.plane + c].f64();
+                    }
+                }
+                m
+            })
+            .collect();
+        per_run.iter().sum()
+    }
+
+    /// The velocity (lattice units) at lattice position `xi` (cell (i, j, k) spans
+    /// [i, i + 1) along x, its node sits at i + 1/2): multilinear between nodes, and between
+    /// the last node and the wall velocity on the halfway wall.
+    pub fn velocity_at(&self, xi: [f64; 3]) -> [f64; 3] {
+        let s = &self.settings;
+        // per axis: two (node index or wall side, weight) pairs
+        let mut picks = [[(Pick::Node(0), 1.0), (Pick::Node(0), 0.0)]; 3];
+        for a in 0..s.dim {
+            let n = s.cells[a];
+            let x = xi[a] - 0.5;
+            let periodic = s.boundaries[a][0] == LbmBoundary::Periodic;
+            picks[a] = if periodic {
+                let xw = x.rem_euclid(n as f64);
+                let i0 = (xw.floor() as usize).min(n - 1);
+                let t = xw - i0 as f64;
+                [(Pick::Node(i0), 1.0 - t), (Pick::Node((i0 + 1) % n), t)]
+            } else if x < 0.0 {
+                let t = ((x + 0.5) / 0.5).clamp(0.0, 1.0);
+                [(Pick::Wall(a, 0), 1.0 - t), (Pick::Node(0), t)]
+            } else if x > (n - 1) as f64 {
+                let t = ((x - (n - 1) as f64) / 0.5).clamp(0.0, 1.0);
+                [(Pick::Node(n - 1), 1.0 - t), (Pick::Wall(a, 1), t)]
+            } else {
+                let i0 = (x.floor() as usize).min(n.saturating_sub(2));
+                let t = x - i0 as f64;
+                [
+                    (Pick::Node(i0), 1.0 - t),
+                    (Pick::Node((i0 + 1).min(n - 1)), t),
+                ]
+            };
+        }
+        let mut out = [0.0; 3];
+        for corner in 0..(1 << s.dim) {
+            let mut w = 1.0;
+            let mut idx = [0usize; 3];
+            let mut wall = None;
+            for a in 0..s.dim {
+                let (p, wa) = picks[a][(corner >> a) & 1];
+                w *= wa;
+                match p {
+                    Pick::Node(i) => idx[a] = i,
+                    Pick::Wall(ax, side) => wall = Some((ax, side)),
+                }
+            }
+            if w == 0.0 {
+                continue;
+            }
+            let v = match wall {
+                Some((ax, side)) => match s.boundaries[ax][side] {
+                    LbmBoundary::Wall { velocity } | LbmBoundary::Inflow { velocity } => velocity,
+                    _ => {
+                        let c = self.cell(idx[0], idx[1], idx[2]);
+                        self.moments(c).1
+                    }
+                },
+                None => {
+                    let c = self.cell(idx[0], idx[1], idx[2]);
+                    if self.tag[c] == FLUID {
+                        self.moments(c).1
+                    } else {
+                        [0.0; 3]
+                    }
+                }
+            };
+            for a in 0..3 {
+                out[a] += w * v[a];
+            }
+        }
+        out
+    }
+
+    /// The first fluid cell whose state breaks a lattice limit: a non-finite or
+    /// non-positive density, or a lattice Mach number |u| / c_s above `mach_limit`.
+    /// Returns (i, j, k), density, Mach number.
+    pub fn first_unphysical(&self, mach_limit: f64) -> Option<([usize; 3], f64, f64)> {
+        let n = self.settings.cells;
+        let cs = (1.0f64 / 3.0).sqrt();
+        (0..n[1] * n[2]).into_par_iter().find_map_first(|r| {
+            let (j, k) = (r % n[1], r / n[1]);
+            (0..n[0]).find_map(|i| {
+                let c = self.cell(i, j, k);
+                if self.tag[c] != FLUID {
+                    return None;
+                }
+                let (rho, u) = self.moments(c);
+                let mach = u.iter().map(|x| x * x).sum::<f64>().sqrt() / cs;
+                (!(rho.is_finite() && rho > 0.0 && mach.is_finite() && mach <= mach_limit))
+                    .then_some(([i, j, k], rho, mach))
+            })
+        })
+    }
+}
+
+/// Whether two lattices of `bytes` in all are worth non-temporal stores: beyond 256 MB
+/// (several times the last-level cache a core can expect); `GRANFLOW_LBM_STREAM=0|1` overrides.
+fn stream_by_default(bytes: usize) -> bool {
+    match std::env::var("GRANFLOW_LBM_STREAM").as_deref() {
+        Ok("0") => false,
+        Ok("1") => true,
+        _ => bytes > 256 << 20,
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Pick {
+    Node(usize),
+    Wall(usize, usize),
+}
+
+/// The second-order equilibrium w_q rho (1 + 3 c.u + 9/2 (c.u)^2 - 3/2 u^2).
+pub fn equilibrium<L: Lattice>(q: usize, rho: f64, u: [f64; 3]) -> f64 {
+    let c = L::C[q];
+    let cu: f64 = (0..3).map(|a| c[a] as f64 * u[a]).sum();
+    let usq: f64 = u.iter().map(|x| x * x).sum();
+    L::W[q] * rho * (1.0 + 3.0 * cu + 4.5 * cu * cu - 1.5 * usq)
+}
+
+/// A lattice Boltzmann fluid of any velocity set and precision, for drivers that choose
+/// them at run time (one virtual call per step, none per cell).
+pub trait LatticeFluid: Send + Sync {
+    fn settings(&self) -> &LbmSettings;
+    /// "d2q9", "d3q19" or "d3q27"
+    fn lattice(&self) -> &'static str;
+    /// "f32" or "f64"
+    fn precision(&self) -> &'static str;
+    /// the instruction set of the kernel
+    fn isa(&self) -> &'static str;
+    fn step(&mut self);
+    fn steps(&self) -> u64;
+    fn set_steps(&mut self, steps: u64);
+    fn mass(&self) -> f64;
+    fn fields(&self) -> (Vec<f64>, Vec<[f64; 3]>);
+    fn velocity_at(&self, xi: [f64; 3]) -> [f64; 3];
+    fn set_equilibrium(&mut self, init: &dyn Fn([usize; 3]) -> (f64, [f64; 3]));
+    fn set_obstacles(&mut self, solid: &dyn Fn([usize; 3]) -> bool);
+    fn first_unphysical(&self, mach_limit: f64) -> Option<([usize; 3], f64, f64)>;
+    /// the populations (padded lattice) as f64, exact for both precisions
+    fn populations(&self) -> Vec<f64>;
+    fn restore(&mut self, f: &[f64]) -> Result<()>;
+}
+
+impl<L: Lattice, T: Real> LatticeFluid for Lbm<L, T> {
+    fn settings(&self) -> &LbmSettings {
+        &self.settings
+    }
+    fn lattice(&self) -> &'static str {
+        L::NAME
+    }
+    fn precision(&self) -> &'static str {
+        T::NAME
+    }
+    fn isa(&self) -> &'static str {
+        self.isa.name()
+    }
+    fn step(&mut self) {
+        Lbm::step(self)
+    }
+    fn steps(&self) -> u64 {
+        self.steps
+    }
+    fn set_steps(&mut self, steps: u64) {
+        self.steps = steps;
+    }
+    fn mass(&self) -> f64 {
+        Lbm::mass(self)
+    }
+    fn fields(&self) -> (Vec<f64>, Vec<[f64; 3]>) {
+        Lbm::fields(self)
+    }
+    fn velocity_at(&self, xi: [f64; 3]) -> [f64; 3] {
+        Lbm::velocity_at(self, xi)
+    }
+    fn set_equilibrium(&mut self, init: &dyn Fn([usize; 3]) -> (f64, [f64; 3])) {
+        Lbm::set_equilibrium(self, init)
+    }
+    fn set_obstacles(&mut self, solid: &dyn Fn([usize; 3]) -> bool) {
+        Lbm::set_obstacles(self, solid)
+    }
+    fn first_unphysical(&self, mach_limit: f64) -> Option<([usize; 3], f64, f64)> {
+        Lbm::first_unphysical(self, mach_limit)
+    }
+    fn populations(&self) -> Vec<f64> {
+        self.f.iter().map(|v| v.f64()).collect()
+    }
+    fn restore(&mut self, f: &[f64]) -> Result<()> {
+        if f.len() != self.f.len() {
+            return Err(Error::input(
+                "--restart",
+                f.len(),
+                format!(
+                    "the checkpoint holds {} populations, this lattice {}",
+                    f.len(),
+                    self.f.len()
+                ),
+            ));
+        }
+        for (d, s) in self.f.iter_mut().zip(f) {
+            *d = T::of(*s);
+        }
+        Ok(())
+    }
+}
+
+/// Builds a lattice fluid for the velocity set `lattice` ("d2q9", "d3q19", "d3q27") and
+/// precision ("f64", "f32").
+pub fn new_lattice_fluid(
+    lattice: &str,
+    precision: &str,
+    settings: LbmSettings,
+) -> Result<Box<dyn LatticeFluid>> {
+    fn make<L: Lattice>(precision: &str, s: LbmSettings) -> Result<Box<dyn LatticeFluid>> {
+        match precision {
+            "f64" => Ok(Box::new(Lbm::<L, f64>::new(s)?)),
+            "f32" => Ok(Box::new(Lbm::<L, f32>::new(s)?)),
+            p => Err(Error::input(
+                "fluid.precision",
+                format!("\"{p}\""),
+                "expected f64 or f32",
+            )),
+        }
+    }
+    match lattice {
+        "d2q9" => make::<D2Q9>(precision, settings),
+        "d3q19" => make::<D3Q19>(precision, settings),
+        "d3q27" => make::<D3Q27>(precision, settings),
+        l => Err(Error::input(
+            "fluid.lattice",
+            format!("\"{l}\""),
+            "expected d2q9, d3q19 or d3q27",
+        )),
+    }
+}
