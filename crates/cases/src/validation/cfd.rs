@@ -67,11 +67,22 @@ pub fn run_text(text: &str, set: &[String], name: &str) -> Result<serde_json::Va
 /// The steady cavity at Reynolds number `re` on `n x n` cells: (u at GHIA_Y, v at GHIA_X,
 /// steady reached, summary).
 pub fn cavity(re: f64, n: usize) -> Result<(Vec<f64>, Vec<f64>, bool, serde_json::Value)> {
-    let set = vec![
+    cavity_with(re, n, &[])
+}
+
+/// [`cavity`] with more `--set` overrides (e.g. `fluid.solver=lbm`).
+pub fn cavity_with(
+    re: f64,
+    n: usize,
+    extra: &[String],
+) -> Result<(Vec<f64>, Vec<f64>, bool, serde_json::Value)> {
+    let mut set = vec![
         format!("fluid.viscosity={}", 1.0 / re),
         format!("grid.cells=[{n},{n}]"),
     ];
-    let s = run_text(CAVITY, &set, &format!("cavity-{re}-{n}"))?;
+    set.extend(extra.iter().cloned());
+    let tag: String = extra.join("-").chars().filter(|c| c.is_alphanumeric()).collect();
+    let s = run_text(CAVITY, &set, &format!("cavity-{re}-{n}{tag}"))?;
     let r = &s["results"];
     let get = |k: &str| -> Vec<f64> { serde_json::from_value(r[k].clone()).unwrap_or_default() };
     let (u, v) = (get("u_vertical_centreline"), get("v_horizontal_centreline"));
