@@ -3,6 +3,7 @@
 //! `granflow validate` turns these into a report with plots; the tests in tests/ assert them.
 
 pub mod cfd;
+pub mod lbm;
 
 use crate::build::{self, Scenario};
 use crate::config::parse_case;
@@ -1305,4 +1306,7 @@ pub const CASES: &[Case] = &[
     ("taylor-green", cfd::validate_taylor_green),
     ("poiseuille", cfd::validate_poiseuille),
     ("poisson", cfd::validate_poisson),
+    ("lbm-cavity", lbm::validate_cavity),
+    ("lbm-poiseuille", lbm::validate_poiseuille),
+    ("lbm-vortex", lbm::validate_vortex),
 ];

@@ -105,10 +105,17 @@ fn unit_conversion_gives_the_same_si_answer_at_two_resolutions_and_two_tau() {
     for (k, &u) in speeds.iter().enumerate() {
         let n = if k < 2 { 16.0 } else { 32.0 };
         let exact = 0.1 * (1.0 - 1.0 / (n * n));
-        assert!((u - exact).abs() < 0.01 * exact, "case {k}: {u} m/s against {exact}");
+        assert!(
+            (u - exact).abs() < 0.01 * exact,
+            "case {k}: {u} m/s against {exact}"
+        );
     }
     for (k, &u) in speeds.iter().enumerate().skip(1) {
-        assert!((u - speeds[0]).abs() < 0.01 * speeds[0], "case {k}: {u} against {}", speeds[0]);
+        assert!(
+            (u - speeds[0]).abs() < 0.01 * speeds[0],
+            "case {k}: {u} against {}",
+            speeds[0]
+        );
     }
 }
 
@@ -137,7 +144,10 @@ fn pressure_outflow_faces_drive_poiseuille_flow() {
     assert_eq!(s["results"]["steady"], true);
     let u = s["results"]["max_velocity"].as_f64().unwrap();
     let exact = 0.1 * (1.0 - 1.0 / 256.0);
-    assert!((u - exact).abs() < 0.02 * exact, "u_max {u} m/s against {exact}");
+    assert!(
+        (u - exact).abs() < 0.02 * exact,
+        "u_max {u} m/s against {exact}"
+    );
 }
 
 #[test]
@@ -160,7 +170,10 @@ fn velocity_inflow_develops_into_the_poiseuille_parabola() {
     assert_eq!(s["results"]["steady"], true);
     let u = s["results"]["max_velocity"].as_f64().unwrap();
     let exact = 0.15 * (1.0 - 1.0 / 256.0);
-    assert!((u - exact).abs() < 0.02 * exact, "u_max {u} m/s against {exact}");
+    assert!(
+        (u - exact).abs() < 0.02 * exact,
+        "u_max {u} m/s against {exact}"
+    );
 }
 
 fn input_error(set: &[&str]) -> Error {
@@ -180,25 +193,59 @@ fn input_error(set: &[&str]) -> Error {
 #[test]
 fn bad_lattice_input_gets_a_clear_error() {
     let cases: &[(&[&str], &str, &str)] = &[
-        (&["fluid.solver=\"lbm\"", "fluid.mach=0.2"], "fluid.mach", "Mach"),
         (
-            &["fluid.solver=\"lbm\"", "fluid.collision=\"bgk\"", "fluid.tau=0.505"],
+            &["fluid.solver=\"lbm\"", "fluid.mach=0.2"],
+            "fluid.mach",
+            "Mach",
+        ),
+        (
+            &[
+                "fluid.solver=\"lbm\"",
+                "fluid.collision=\"bgk\"",
+                "fluid.tau=0.505",
+            ],
             "fluid.tau",
             "below 0.51",
         ),
-        (&["fluid.solver=\"lbm\"", "fluid.lattice=\"d3q19\""], "fluid.lattice", "2-D grid"),
+        (
+            &["fluid.solver=\"lbm\"", "fluid.lattice=\"d3q19\""],
+            "fluid.lattice",
+            "2-D grid",
+        ),
         (&["fluid.tau=0.8"], "fluid.tau", "fluid.solver"),
-        (&["fluid.solver=\"lbm\"", "fluid.tau=0.8", "fluid.mach=0.05"], "fluid.mach", "already fixes"),
-        (&["fluid.solver=\"lbm\"", "fluid.precision=\"f16\""], "fluid.precision", "f64, f32"),
-        (&["fluid.solver=\"lbm\"", "fluid.boundary.xlo={kind=\"free-slip\"}"], "fluid.boundary.xlo.kind", "free-slip"),
-        (&["fluid.solver=\"lbm\"", "grid.cells=[128,64]"], "grid.cells", "cubic"),
+        (
+            &["fluid.solver=\"lbm\"", "fluid.tau=0.8", "fluid.mach=0.05"],
+            "fluid.mach",
+            "already fixes",
+        ),
+        (
+            &["fluid.solver=\"lbm\"", "fluid.precision=\"f16\""],
+            "fluid.precision",
+            "f64, f32",
+        ),
+        (
+            &[
+                "fluid.solver=\"lbm\"",
+                "fluid.boundary.xlo={kind=\"free-slip\"}",
+            ],
+            "fluid.boundary.xlo.kind",
+            "free-slip",
+        ),
+        (
+            &["fluid.solver=\"lbm\"", "grid.cells=[128,64]"],
+            "grid.cells",
+            "cubic",
+        ),
         (&["fluid.solver=\"lbm\"", "run.dt=0.01"], "run.dt", "Mach"),
     ];
     for (set, key, words) in cases {
         let e = input_error(set);
         let text = e.to_string();
         assert!(matches!(e, Error::Input { .. }), "{set:?}: {text}");
-        assert!(text.contains(key) && text.contains(words), "{set:?}: {text}");
+        assert!(
+            text.contains(key) && text.contains(words),
+            "{set:?}: {text}"
+        );
     }
     // the limits can be overridden on purpose: a short run at Mach 0.2 goes ahead
     let s = run(
@@ -277,14 +324,25 @@ fn lbm_restart_continues_bit_for_bit() {
             Some(base.join(precision).join("full/checkpoint_0000000200.gfc")),
         );
         let arrays = |run: &str| {
-            let p = base.join(precision).join(run).join("checkpoint_0000000400.gfc");
+            let p = base
+                .join(precision)
+                .join(run)
+                .join("checkpoint_0000000400.gfc");
             let (_, body) = checkpoint::read(&p).unwrap();
             checkpoint::read_arrays(&p, &body).unwrap()
         };
         let (a, b) = (arrays("full"), arrays("restarted"));
         assert_eq!(a.len(), 2);
-        assert!(a[0].iter().zip(&b[0]).all(|(x, y)| x.to_bits() == y.to_bits()));
-        assert!(a[1].iter().zip(&b[1]).all(|(x, y)| x.to_bits() == y.to_bits()));
+        assert!(
+            a[0].iter()
+                .zip(&b[0])
+                .all(|(x, y)| x.to_bits() == y.to_bits())
+        );
+        assert!(
+            a[1].iter()
+                .zip(&b[1])
+                .all(|(x, y)| x.to_bits() == y.to_bits())
+        );
         let series = |run: &str| {
             std::fs::read_to_string(base.join(precision).join(run).join("series.csv")).unwrap()
         };

@@ -81,7 +81,11 @@ pub fn cavity_with(
         format!("grid.cells=[{n},{n}]"),
     ];
     set.extend(extra.iter().cloned());
-    let tag: String = extra.join("-").chars().filter(|c| c.is_alphanumeric()).collect();
+    let tag: String = extra
+        .join("-")
+        .chars()
+        .filter(|c| c.is_alphanumeric())
+        .collect();
     let s = run_text(CAVITY, &set, &format!("cavity-{re}-{n}{tag}"))?;
     let r = &s["results"];
     let get = |k: &str| -> Vec<f64> { serde_json::from_value(r[k].clone()).unwrap_or_default() };
@@ -91,14 +95,22 @@ pub fn cavity_with(
 }
 
 pub fn validate_cavity() -> Result<Validation> {
+    cavity_validation(
+        "cavity",
+        "Lid-driven cavity at Re = 100 and 400 on 128 x 128 against Ghia et al. (1982)",
+        &[],
+    )
+}
+
+/// The cavity checks for the solver that `extra` selects; plots are prefixed by `name`.
+pub fn cavity_validation(name: &str, title: &str, extra: &[String]) -> Result<Validation> {
     let mut val = Validation {
-        name: "cavity".into(),
-        title: "Lid-driven cavity at Re = 100 and 400 on 128 x 128 against Ghia et al. (1982)"
-            .into(),
+        name: name.into(),
+        title: title.into(),
         ..Default::default()
     };
     for (col, re, bound) in [(0, 100.0, 0.01), (1, 400.0, 0.02)] {
-        let (u, v, steady, s) = cavity(re, 128)?;
+        let (u, v, steady, s) = cavity_with(re, 128, extra)?;
         val.checks.push(Check::absolute(
             format!("Re = {re}: reached steady state (1 = yes)"),
             steady as u8 as f64,
@@ -137,18 +149,23 @@ pub fn validate_cavity() -> Result<Validation> {
             bound,
             SRC_GHIA,
         ));
+        let per_step = match s["results"]["poisson_iterations_per_step"].as_f64() {
+            Some(it) => format!(", {it:.2} Poisson iterations per step"),
+            None => format!(
+                ", tau = {:.4}, lattice Mach {:.3}",
+                s["derived"]["tau"].as_f64().unwrap_or(0.0),
+                s["derived"]["lattice_mach"].as_f64().unwrap_or(0.0)
+            ),
+        };
         val.notes.push(format!(
-            "Re = {re}: {} steps to t = {:.2} s, {:.1} s wall, {:.2} Poisson iterations per step",
+            "Re = {re}: {} steps to t = {:.2} s, {:.1} s wall{per_step}",
             s["steps"],
             s["sim_time"].as_f64().unwrap_or(0.0),
             s["wall_time_s"].as_f64().unwrap_or(0.0),
-            s["results"]["poisson_iterations_per_step"]
-                .as_f64()
-                .unwrap_or(0.0)
         ));
         let tag = re as u32;
         val.plots.push(Plot {
-            file: format!("cavity_u_re{tag}.png"),
+            file: format!("{name}_u_re{tag}.png"),
             title: format!("Cavity Re = {re}: u on the vertical centreline"),
             x_label: "y / L".into(),
             y_label: "u / U_lid".into(),
@@ -167,7 +184,7 @@ pub fn validate_cavity() -> Result<Validation> {
             log_y: false,
         });
         val.plots.push(Plot {
-            file: format!("cavity_v_re{tag}.png"),
+            file: format!("{name}_v_re{tag}.png"),
             title: format!("Cavity Re = {re}: v on the horizontal centreline"),
             x_label: "x / L".into(),
             y_label: "v / U_lid".into(),

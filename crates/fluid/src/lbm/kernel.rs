@@ -177,44 +177,54 @@ unsafe fn chunk<L: Lattice, T: Real, const W: usize, const NT: Store>(
     });
     let one = T::of(1.0);
     let three = T::of(3.0);
-    let nine_half = T::of(4.5);
     let three_half = T::of(1.5);
-    let half = T::of(0.5);
+    // a * b + c: fused on the AVX-512 path (one rounding), separate elsewhere
+    let fma = |a: T, b: T, c: T| {
+        if NT == PLAIN {
+            a * b + c
+        } else {
+            a.mul_add(b, c)
+        }
+    };
+    // per cell: u, 1 - 3/2 u^2, w+ rho, 3 w- rho, and the Guo term (1 - w+/2) 3 u.F
     let mut u = [[T::ZERO; W]; 3];
-    let mut usq = [T::ZERO; W];
-    let mut uf = [T::ZERO; W];
+    let mut omu = [T::ZERO; W];
+    let mut r_plus = [T::ZERO; W];
+    let mut r_minus = [T::ZERO; W];
+    let mut suf = [T::ZERO; W];
     for l in 0..W {
         let inv = one / rho[l];
         for a in 0..L::D {
             u[a][l] = (j[a][l] + k.half_force[a]) * inv;
         }
         let mut s = u[0][l] * u[0][l];
-        for ua in u.iter().take(L::D).skip(1) {
-            s += ua[l] * ua[l];
-        }
-        usq[l] = three_half * s;
         let mut d = u[0][l] * k.force[0];
         for (ua, fa) in u.iter().zip(k.force).take(L::D).skip(1) {
-            d += ua[l] * fa;
+            s = fma(ua[l], ua[l], s);
+            d = fma(ua[l], fa, d);
         }
-        uf[l] = three * d;
+        omu[l] = fma(-three_half, s, one);
+        r_plus[l] = k.omega_plus * rho[l];
+        r_minus[l] = three * k.omega_minus * rho[l];
+        suf[l] = k.source_plus * three * d;
     }
     let out = dst.0;
-    // rest population: purely symmetric
+    let half_plus = T::of(0.5) * k.omega_plus;
+    let half_minus = T::of(0.5) * k.omega_minus;
+    // rest population: purely symmetric, f*0 = f0 - w+ (f0 - w0 rho (1 - 3/2 u^2)) + S0
     {
         let w0 = T::of(L::W[0]);
         let mut o = [T::ZERO; W];
         for l in 0..W {
-            let eq = w0 * rho[l] * (one - usq[l]);
-            o[l] = f[0][l] - k.omega_plus * (f[0][l] - eq) - k.source_plus * w0 * uf[l];
+            let relax = fma(w0 * r_plus[l], omu[l], -(k.omega_plus * f[0][l]));
+            o[l] = fma(-w0, suf[l], f[0][l] + relax);
         }
         unsafe { store::<T, W, NT>(nt, out.add(cell), &o) };
     }
+    let nine_half = T::of(4.5);
     unroll!(q in 1..h + 1 => {
         let qb = q + h;
         let w = T::of(L::W[q]);
-        let w3 = T::of(3.0 * L::W[q]);
-        let w9 = T::of(9.0 * L::W[q]);
         let c = L::C[q];
         let mut cu = [T::ZERO; W];
         let mut cf = T::ZERO;
@@ -238,20 +248,23 @@ unsafe fn chunk<L: Lattice, T: Real, const W: usize, const NT: Store>(
                 _ => {}
             }
         }
+        // Guo source: even part (1 - w+/2) w (9 (c.u)(c.F) - 3 u.F), odd part (1 - w-/2) 3 w c.F
+        let even_f = k.source_plus * T::of(9.0 * L::W[q]) * cf;
+        let odd_f = k.source_minus * T::of(3.0 * L::W[q]) * cf;
         let mut oq = [T::ZERO; W];
         let mut ob = [T::ZERO; W];
         for l in 0..W {
-            let fp = half * (f[q][l] + f[qb][l]);
-            let fm = half * (f[q][l] - f[qb][l]);
-            let eqp = w * rho[l] * (one + nine_half * cu[l] * cu[l] - usq[l]);
-            let eqm = w3 * rho[l] * cu[l];
-            let np = k.omega_plus * (fp - eqp);
-            let nm = k.omega_minus * (fm - eqm);
-            // Guo source, even and odd parts (exact zeros without a body force)
-            let sp = k.source_plus * (w9 * cu[l] * cf - w * uf[l]);
-            let sm = k.source_minus * w3 * cf;
-            oq[l] = f[q][l] - np - nm + sp + sm;
-            ob[l] = f[qb][l] - np + nm + sp - sm;
+            let sum = f[q][l] + f[qb][l];
+            let diff = f[q][l] - f[qb][l];
+            // w+ (f+eq - f+) and w- (f-eq - f-), with f+- = (f_q +- f_qb) / 2
+            let t = fma(nine_half * cu[l], cu[l], omu[l]);
+            let even = fma(w * r_plus[l], t, -(half_plus * sum));
+            let odd = fma(w * r_minus[l], cu[l], -(half_minus * diff));
+            let src_even = fma(even_f, cu[l], -(w * suf[l]));
+            let a = even + src_even;
+            let b = odd + odd_f;
+            oq[l] = f[q][l] + (a + b);
+            ob[l] = f[qb][l] + (a - b);
         }
         // SAFETY: the chunk's cells belong to this task (caller's contract)
         unsafe {
@@ -278,7 +291,7 @@ pub fn pull_offsets<L: Lattice>(plane: usize, strides: [usize; 3]) -> [usize; QM
 /// # Safety
 /// As [`sweep_runs`], and the CPU must support AVX-512F.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
+#[target_feature(enable = "avx512f,fma")]
 pub unsafe fn sweep_avx512<L: Lattice, T: Real, const W: usize>(
     stream: bool,
     runs: &[Run],

@@ -215,6 +215,8 @@ pub trait Real:
     const NAME: &'static str;
     fn of(x: f64) -> Self;
     fn f64(self) -> f64;
+    /// self * a + b, rounded once (a hardware FMA where the caller's target has one)
+    fn mul_add(self, a: Self, b: Self) -> Self;
 }
 
 impl Real for f64 {
@@ -228,6 +230,10 @@ impl Real for f64 {
     fn f64(self) -> f64 {
         self
     }
+    #[inline(always)]
+    fn mul_add(self, a: f64, b: f64) -> f64 {
+        f64::mul_add(self, a, b)
+    }
 }
 
 impl Real for f32 {
@@ -240,6 +246,10 @@ impl Real for f32 {
     #[inline(always)]
     fn f64(self) -> f64 {
         self as f64
+    }
+    #[inline(always)]
+    fn mul_add(self, a: f32, b: f32) -> f32 {
+        f32::mul_add(self, a, b)
     }
 }
 

@@ -20,6 +20,7 @@
 //!
 //! Physical units stay outside: [`units::LatticeUnits`] converts to and from SI.
 
+pub mod analytic;
 pub mod boundary;
 pub mod buffer;
 pub mod kernel;
