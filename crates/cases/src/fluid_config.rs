@@ -87,6 +87,44 @@ pub struct FluidConfig {
     /// lattice Boltzmann only: refuse a Mach number above 0.1 or tau too close to 1/2
     /// (default true)
     pub check_lattice_limits: Option<bool>,
+    /// lattice Boltzmann only: solid obstacles (cells whose centre lies inside are solid,
+    /// halfway bounce-back on their faces)
+    #[serde(default)]
+    pub obstacles: Vec<ObstacleConfig>,
+}
+
+/// A solid obstacle of a lattice Boltzmann case, SI units.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObstacleConfig {
+    /// "box" (lo, hi), "sphere" (centre, radius) or "cylinder" (centre, radius; axis along z)
+    pub shape: String,
+    /// m
+    pub lo: Option<[f64; 3]>,
+    /// m
+    pub hi: Option<[f64; 3]>,
+    /// m
+    pub centre: Option<[f64; 3]>,
+    /// m
+    pub radius: Option<f64>,
+}
+
+impl ObstacleConfig {
+    /// Whether the point `x` (m) lies inside.
+    pub fn contains(&self, x: [f64; 3]) -> bool {
+        match self.shape.as_str() {
+            "box" => {
+                let (lo, hi) = (self.lo.unwrap_or_default(), self.hi.unwrap_or_default());
+                (0..3).all(|a| x[a] >= lo[a] && x[a] <= hi[a])
+            }
+            shape => {
+                let c = self.centre.unwrap_or_default();
+                let r = self.radius.unwrap_or_default();
+                let axes = if shape == "sphere" { 3 } else { 2 };
+                (0..axes).map(|a| (x[a] - c[a]).powi(2)).sum::<f64>() <= r * r
+            }
+        }
+    }
 }
 
 pub const LBM_KEYS: &[&str] = &[
@@ -217,6 +255,42 @@ impl FluidConfig {
             self.tau.is_some(),
             self.check_lattice_limits.is_some(),
         ];
+        if !lbm && !self.obstacles.is_empty() {
+            return Err(Error::input(
+                "fluid.obstacles",
+                "(set)",
+                "obstacles need fluid.solver = \"lbm\"",
+            ));
+        }
+        for (k, o) in self.obstacles.iter().enumerate() {
+            let key = format!("fluid.obstacles[{k}]");
+            one_of(
+                &format!("{key}.shape"),
+                &o.shape,
+                &["box", "sphere", "cylinder"],
+            )?;
+            if o.shape == "box" {
+                let (Some(lo), Some(hi)) = (o.lo, o.hi) else {
+                    return Err(Error::input(
+                        format!("{key}.lo"),
+                        "(missing)",
+                        "a box needs lo and hi (m)",
+                    ));
+                };
+                finite3(&format!("{key}.lo"), lo)?;
+                finite3(&format!("{key}.hi"), hi)?;
+            } else {
+                let (Some(c), Some(r)) = (o.centre, o.radius) else {
+                    return Err(Error::input(
+                        format!("{key}.centre"),
+                        "(missing)",
+                        format!("a {} needs centre (m) and radius (m)", o.shape),
+                    ));
+                };
+                finite3(&format!("{key}.centre"), c)?;
+                positive(&format!("{key}.radius"), r)?;
+            }
+        }
         if !lbm && let Some(i) = lbm_set.iter().position(|&b| b) {
             return Err(Error::input(
                 format!("fluid.{}", LBM_KEYS[i]),

@@ -192,6 +192,14 @@ pub fn build(case: &Case) -> Result<LbmScenario> {
         boundaries,
     };
     let mut lf = new_lattice_fluid(&lattice, &precision, settings)?;
+    if !fluid.obstacles.is_empty() {
+        let g = grid;
+        let obstacles = fluid.obstacles.clone();
+        lf.set_obstacles(&|c| {
+            let x = g.centre(c[0], c[1], c[2]);
+            obstacles.iter().any(|o| o.contains(x))
+        });
+    }
     let init = fluid.initial.clone();
     let (lo, hi) = (case.domain.lo, case.domain.hi);
     let uv = units.velocity();

@@ -354,3 +354,50 @@ fn lbm_restart_continues_bit_for_bit() {
         assert!(full.ends_with(&(tail.join("\n") + "\n")), "{restarted}");
     }
 }
+
+#[test]
+fn an_obstacle_slab_bounds_a_poiseuille_channel_exactly() {
+    // a solid box over y in [0.75, 1.25] m of a 1.25 m channel: halfway bounce-back on its
+    // face makes a 0.75 m channel; TRT with Lambda = 3/16 holds its parabola exactly
+    // (Ginzburg et al. 2008): u at the nodes half a cell off the centre is
+    // u_max (1 - (dx / H)^2) with u_max = G H^2 / (8 rho nu)
+    let s = run(
+        CHANNEL,
+        &[
+            "domain.hi=[0.25,1.25,0.01]",
+            "grid.cells=[4,20]",
+            "fluid.collision=\"trt\"",
+            "fluid.obstacles=[{shape=\"box\",lo=[-1.0,0.75,-1.0],hi=[1.0,2.0,1.0]}]",
+        ],
+        "lbm-obstacle-slab",
+    );
+    assert_eq!(s["results"]["steady"], true);
+    let h: f64 = 0.75;
+    let umax = 0.08 * h * h / (8.0 * 0.1);
+    let exact = umax * (1.0 - (1.0 / 16.0 / h).powi(2));
+    let u = s["results"]["max_velocity"].as_f64().unwrap();
+    assert!(
+        (u - exact).abs() < 1e-6 * exact,
+        "u_max {u} m/s against {exact}"
+    );
+    // and obstacles are refused for the CFD solver
+    let set: Vec<String> =
+        vec!["fluid.obstacles=[{shape=\"sphere\",centre=[0.5,0.5,0.0],radius=0.1}]".into()];
+    let e = parse_case(CAVITY, &set).and_then(|c| {
+        run_case(
+            &c,
+            std::path::Path::new("."),
+            &RunOptions {
+                out: std::env::temp_dir().join("granflow-test-lbm-obstacle-cfd"),
+                restart: None,
+                stop: Arc::new(AtomicBool::new(false)),
+            },
+            &mut Quiet,
+        )
+    });
+    let text = e.expect_err("refused").to_string();
+    assert!(
+        text.contains("fluid.obstacles") && text.contains("lbm"),
+        "{text}"
+    );
+}

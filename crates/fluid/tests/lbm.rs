@@ -245,3 +245,31 @@ fn results_do_not_depend_on_the_thread_count() {
     assert_eq!(bits(run::<f64>(1)), bits(run::<f64>(2)));
     assert_eq!(bits(run::<f32>(1)), bits(run::<f32>(2)));
 }
+
+#[test]
+fn mass_is_conserved_around_obstacles_and_their_periodic_images() {
+    // a sphere cut by the periodic faces and a slab on the wall: bounce-back on every
+    // obstacle link moves mass exactly (round-off bound as above)
+    let s = LbmSettings {
+        cells: [16, 14, 12],
+        dim: 3,
+        tau: 0.7,
+        collision: Collision::Trt { magic: 3.0 / 16.0 },
+        force: [1e-5, 0.0, 2e-6],
+        boundaries: [[P, P], [WALL, WALL], [P, P]],
+    };
+    let mut lbm = Lbm::<D3Q19, f64>::new(s).unwrap();
+    lbm.set_obstacles(&|c| {
+        let d2 =
+            (c[0] as f64 - 1.0).powi(2) + (c[1] as f64 - 7.0).powi(2) + (c[2] as f64 - 0.5).powi(2);
+        d2 < 16.0 || c[1] >= 12
+    });
+    lbm.set_equilibrium(&swirl(16, 0.03));
+    let m0 = lbm.mass();
+    for _ in 0..600 {
+        lbm.step();
+    }
+    let drift = (lbm.mass() - m0).abs() / m0;
+    assert!(drift < 1e-12, "relative mass drift {drift:e}");
+    assert!(lbm.first_unphysical(0.4).is_none());
+}

@@ -267,7 +267,23 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
                         let i = (pc[0] - g[0]) + n[0] * ((pc[1] - g[1]) + n[1] * (pc[2] - g[2]));
                         if self.obstacle[i] { OBSTACLE } else { FLUID }
                     } else {
-                        boundary::ghost_tag(&s.boundaries, &outside)
+                        let t = boundary::ghost_tag(&s.boundaries, &outside);
+                        // a periodic ghost is solid where its periodic image is an obstacle
+                        let image = |a: usize| {
+                            if pc[a] + 1 == g[a] {
+                                n[a] - 1
+                            } else if pc[a] == g[a] + n[a] {
+                                0
+                            } else {
+                                pc[a] - g[a]
+                            }
+                        };
+                        let i = image(0) + n[0] * (image(1) + n[1] * image(2));
+                        if t == GHOST && self.obstacle[i] {
+                            OBSTACLE
+                        } else {
+                            t
+                        }
                     };
                 }
             }
