@@ -265,16 +265,13 @@ struct FluidDriver {
 }
 
 fn vtk_frame(cfd: &Cfd, out: &Path, pvd: &mut Vec<(f64, String)>) -> Result<()> {
-    let name = format!("fluid_{:010}.vti", cfd.steps);
-    let path = out.join(&name);
-    let grid = cfd.grid();
     let velocity: Vec<f64> = cfd.cell_velocity().into_iter().flatten().collect();
     let pressure = cfd.cell_pressure();
-    write_image_vti(
-        &path,
-        grid.origin,
-        grid.spacing,
-        grid.cells,
+    write_fluid_frame(
+        out,
+        pvd,
+        (cfd.steps, cfd.time),
+        cfd.grid(),
         &[
             CellField {
                 name: "pressure",
@@ -288,13 +285,56 @@ fn vtk_frame(cfd: &Cfd, out: &Path, pvd: &mut Vec<(f64, String)>) -> Result<()> 
             },
         ],
     )
-    .map_err(io_err(&path))?;
+}
+
+/// Writes `fluid_<step>.vti` with `fields` on the cells of `grid` and adds it to
+/// `fluid.pvd` (both fluid drivers).
+pub(crate) fn write_fluid_frame(
+    out: &Path,
+    pvd: &mut Vec<(f64, String)>,
+    (step, time): (u64, f64),
+    grid: &Grid,
+    fields: &[CellField],
+) -> Result<()> {
+    let name = format!("fluid_{step:010}.vti");
+    let path = out.join(&name);
+    write_image_vti(&path, grid.origin, grid.spacing, grid.cells, fields).map_err(io_err(&path))?;
     pvd.retain(|(_, f)| *f != name);
-    pvd.push((cfd.time, name));
+    pvd.push((time, name));
     let index = out.join("fluid.pvd");
     Pvd::from_entries(pvd.clone())
         .write(&index)
         .map_err(io_err(&index))
+}
+
+/// Adds the velocity on the two centrelines of a 2-D box at Ghia et al.'s points, in units
+/// of `velocity_scale`, to `results`; `velocity_at` takes a position in m (both drivers).
+pub(crate) fn insert_centrelines(
+    results: &mut Map<String, Value>,
+    case: &Case,
+    velocity_scale: f64,
+    velocity_at: impl Fn([f64; 3]) -> [f64; 3],
+) {
+    let (lo, hi) = (case.domain.lo, case.domain.hi);
+    let at = |fx: f64, fy: f64| {
+        velocity_at([
+            lo[0] + fx * (hi[0] - lo[0]),
+            lo[1] + fy * (hi[1] - lo[1]),
+            0.5 * (lo[2] + hi[2]),
+        ])
+    };
+    let u: Vec<f64> = GHIA_Y
+        .iter()
+        .map(|&y| at(0.5, y)[0] / velocity_scale)
+        .collect();
+    let v: Vec<f64> = GHIA_X
+        .iter()
+        .map(|&x| at(x, 0.5)[1] / velocity_scale)
+        .collect();
+    results.insert("y_samples".into(), json!(GHIA_Y));
+    results.insert("u_vertical_centreline".into(), json!(u));
+    results.insert("x_samples".into(), json!(GHIA_X));
+    results.insert("v_horizontal_centreline".into(), json!(v));
 }
 
 const SERIES_HEADER: &str = "step,time,dt,kinetic_energy,max_velocity,change_rate,divergence_max,poisson_iterations,poisson_residual";
@@ -580,26 +620,7 @@ pub fn run_fluid_case(
         json!(state.poisson_iterations as f64 / cfd.steps.max(1) as f64),
     );
     if fluid.centrelines && grid.dim == 2 {
-        let (lo, hi) = (case.domain.lo, case.domain.hi);
-        let at = |fx: f64, fy: f64| {
-            cfd.velocity_at([
-                lo[0] + fx * (hi[0] - lo[0]),
-                lo[1] + fy * (hi[1] - lo[1]),
-                0.5 * (lo[2] + hi[2]),
-            ])
-        };
-        let u: Vec<f64> = GHIA_Y
-            .iter()
-            .map(|&y| at(0.5, y)[0] / velocity_scale)
-            .collect();
-        let v: Vec<f64> = GHIA_X
-            .iter()
-            .map(|&x| at(x, 0.5)[1] / velocity_scale)
-            .collect();
-        results.insert("y_samples".into(), json!(GHIA_Y));
-        results.insert("u_vertical_centreline".into(), json!(u));
-        results.insert("x_samples".into(), json!(GHIA_X));
-        results.insert("v_horizontal_centreline".into(), json!(v));
+        insert_centrelines(&mut results, case, velocity_scale, |x| cfd.velocity_at(x));
     }
     let timing = json!({
         "loop_s": state.loop_s,

@@ -18,8 +18,10 @@
 use crate::checkpoint::{self, Header};
 use crate::config::Case;
 use crate::fluid_config::{FluidBoundaryConfig, FluidConfig};
-use crate::fluid_run::{GHIA_X, GHIA_Y, fluid_of, length_scale, velocity_scale};
-use crate::output::vtk::{CellField, Pvd, write_image_vti};
+use crate::fluid_run::{
+    fluid_of, insert_centrelines, length_scale, velocity_scale, write_fluid_frame,
+};
+use crate::output::vtk::CellField;
 use crate::run::{
     Ending, Observer, Outcome, Progress, RunOptions, Status, finish, io_err, rows_up_to,
 };
@@ -298,15 +300,13 @@ fn vtk_frame(
     pvd: &mut Vec<(f64, String)>,
 ) -> Result<()> {
     let (units, grid) = sc;
-    let name = format!("fluid_{:010}.vti", lf.steps());
-    let path = out.join(&name);
     let (density, pressure, velocity) = si_fields(lf, units);
     let velocity: Vec<f64> = velocity.into_iter().flatten().collect();
-    write_image_vti(
-        &path,
-        grid.origin,
-        grid.spacing,
-        grid.cells,
+    write_fluid_frame(
+        out,
+        pvd,
+        (lf.steps(), time),
+        grid,
         &[
             CellField {
                 name: "pressure",
@@ -325,13 +325,6 @@ fn vtk_frame(
             },
         ],
     )
-    .map_err(io_err(&path))?;
-    pvd.retain(|(_, f)| *f != name);
-    pvd.push((time, name));
-    let index = out.join("fluid.pvd");
-    Pvd::from_entries(pvd.clone())
-        .write(&index)
-        .map_err(io_err(&index))
 }
 
 const SERIES_HEADER: &str =
@@ -342,22 +335,28 @@ struct Sample {
     kinetic_energy: f64,
     max_velocity: f64,
     max_mach: f64,
+    /// every density positive and finite, every lattice Mach number within the run limit
+    within_limits: bool,
     velocity: Vec<[f64; 3]>,
 }
 
 fn sample(lf: &dyn LatticeFluid, units: &LatticeUnits, grid: &Grid) -> Sample {
-    let (_, _, velocity) = si_fields(lf, units);
+    let (density, _, velocity) = si_fields(lf, units);
     let mut e = 0.0;
     let mut vmax = 0.0f64;
+    let mut finite = density.iter().all(|&r| r.is_finite() && r > 0.0);
     for v in &velocity {
         let s = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+        finite &= s.is_finite();
         e += s;
         vmax = vmax.max(s.sqrt());
     }
+    let max_mach = vmax / units.velocity() / CS;
     Sample {
         kinetic_energy: 0.5 * units.density * e * grid.cell_volume(),
         max_velocity: vmax,
-        max_mach: vmax / units.velocity() / CS,
+        max_mach,
+        within_limits: finite && max_mach <= RUN_MACH_LIMIT,
         velocity,
     }
 }
@@ -519,7 +518,11 @@ pub fn run_lbm_case(
         let s = lf.steps();
         if s % every == 0 || s == total_steps {
             last = sample(lf.as_ref(), &units, &grid);
-            if let Some((at, rho, mach)) = lf.first_unphysical(RUN_MACH_LIMIT) {
+            // the sample has read every cell: only a broken limit needs the search for it
+            if let Some((at, rho, mach)) = (!last.within_limits)
+                .then(|| lf.first_unphysical(RUN_MACH_LIMIT))
+                .flatten()
+            {
                 let e = Error::unstable(
                     if rho.is_finite() && rho > 0.0 {
                         "lattice Mach limit"
@@ -636,25 +639,12 @@ pub fn run_lbm_case(
     results.insert("collision".into(), json!(collision));
     results.insert("precision".into(), json!(lf.precision()));
     if fluid.centrelines && grid.dim == 2 {
-        let (lo, hi) = (case.domain.lo, case.domain.hi);
+        let lo = case.domain.lo;
         let uv = units.velocity();
-        let at = |fx: f64, fy: f64| {
-            let x = [lo[0] + fx * (hi[0] - lo[0]), lo[1] + fy * (hi[1] - lo[1])];
-            lf.velocity_at([(x[0] - lo[0]) / units.dx, (x[1] - lo[1]) / units.dx, 0.5])
-                .map(|v| v * uv)
-        };
-        let u: Vec<f64> = GHIA_Y
-            .iter()
-            .map(|&y| at(0.5, y)[0] / velocity_scale)
-            .collect();
-        let v: Vec<f64> = GHIA_X
-            .iter()
-            .map(|&x| at(x, 0.5)[1] / velocity_scale)
-            .collect();
-        results.insert("y_samples".into(), json!(GHIA_Y));
-        results.insert("u_vertical_centreline".into(), json!(u));
-        results.insert("x_samples".into(), json!(GHIA_X));
-        results.insert("v_horizontal_centreline".into(), json!(v));
+        insert_centrelines(&mut results, case, velocity_scale, |x| {
+            let xi = [(x[0] - lo[0]) / units.dx, (x[1] - lo[1]) / units.dx, 0.5];
+            lf.velocity_at(xi).map(|v| v * uv)
+        });
     }
     let timing = json!({
         "loop_s": state.loop_s,

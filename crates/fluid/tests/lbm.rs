@@ -1,7 +1,9 @@
 //! Lattice Boltzmann against analytic solutions: Poiseuille and Couette channels,
 //! conservation, and the decaying Taylor-Green vortex.
 
-use granflow_fluid::lbm::analytic::{Vortex, channel, poiseuille_error, steady, vortex};
+use granflow_fluid::lbm::analytic::{
+    Vortex, channel, poiseuille_error, steady, vortex, vortex_orders,
+};
 use granflow_fluid::lbm::lattice::{D2Q9, D3Q19};
 use granflow_fluid::lbm::{Collision, Lbm, LbmBoundary, LbmSettings};
 use std::f64::consts::PI;
@@ -40,31 +42,39 @@ fn bgk_poiseuille_converges_second_order() {
 
 #[test]
 fn trt_magic_poiseuille_is_exact_in_3d() {
-    // the same exact parabola on D3Q19: periodic in x and z, walls in y
-    let ny = 12;
-    let tau = 0.8;
-    let nu = (tau - 0.5) / 3.0;
-    let h = ny as f64;
-    let force = 8.0 * nu * 0.02 / (h * h);
-    let s = LbmSettings {
-        cells: [4, ny, 3],
-        dim: 3,
-        tau,
-        collision: Collision::Trt { magic: 3.0 / 16.0 },
-        force: [force, 0.0, 0.0],
-        boundaries: [[P, P], [WALL, WALL], [P, P]],
-    };
-    let mut lbm = Lbm::<D3Q19, f64>::new(s).unwrap();
-    let u = steady(&mut lbm, 1_000_000);
-    let peak = 0.02;
-    for k in 0..3 {
-        for j in 0..ny {
-            let y = j as f64 + 0.5;
-            let exact = force / (2.0 * nu) * y * (h - y);
-            let e = (u[4 * (j + ny * k)][0] - exact).abs() / peak;
-            assert!(e < 1e-10, "j = {j}, k = {k}: relative error {e:e}");
+    // the same exact parabola on D3Q19 and D3Q27: periodic in x and z, walls in y
+    fn check<L: granflow_fluid::lbm::lattice::Lattice>() {
+        let ny = 12;
+        let tau = 0.8;
+        let nu = (tau - 0.5) / 3.0;
+        let h = ny as f64;
+        let force = 8.0 * nu * 0.02 / (h * h);
+        let s = LbmSettings {
+            cells: [4, ny, 3],
+            dim: 3,
+            tau,
+            collision: Collision::Trt { magic: 3.0 / 16.0 },
+            force: [force, 0.0, 0.0],
+            boundaries: [[P, P], [WALL, WALL], [P, P]],
+        };
+        let mut lbm = Lbm::<L, f64>::new(s).unwrap();
+        let u = steady(&mut lbm, 1_000_000);
+        let peak = 0.02;
+        for k in 0..3 {
+            for j in 0..ny {
+                let y = j as f64 + 0.5;
+                let exact = force / (2.0 * nu) * y * (h - y);
+                let e = (u[4 * (j + ny * k)][0] - exact).abs() / peak;
+                assert!(
+                    e < 1e-10,
+                    "{}: j = {j}, k = {k}: relative error {e:e}",
+                    L::NAME
+                );
+            }
         }
     }
+    check::<D3Q19>();
+    check::<granflow_fluid::lbm::lattice::D3Q27>();
 }
 
 #[test]
@@ -169,19 +179,15 @@ fn mass_is_conserved_to_round_off() {
 #[test]
 fn taylor_green_decay_rate_and_second_order_convergence_2d() {
     // Taylor & Green (1937): decay rate 2 nu k^2 within 0.5 % on 32^2; velocity error
-    // converging at second order under diffusive scaling (tau fixed, u0 ~ 1/n). The start
-    // state is the equilibrium without its non-equilibrium part, which launches sound waves
-    // of relative size ~ Ma (Mei et al. 2006, Comput. Fluids 35:855); at Ma ~ 0.04 their phase
-    // at the end time scatters the error, so the order is measured at Ma <= 0.007.
+    // converging at second order under diffusive scaling (tau fixed, u0 = 0.64 / n: lattice
+    // Mach 0.07 on 16^2 down to 0.017 on 64^2). The start state carries the vortex's pressure
+    // p = rho u0^2 / 4 (cos 2kx + cos 2ky), so no sound wave spoils the order.
     for collision in [Collision::Bgk, Collision::Trt { magic: 0.25 }] {
         let (r, _) = vortex(Vortex::TaylorGreen, 32, 0.8, 0.02, collision);
         assert!((r - 1.0).abs() < 0.005, "{collision:?}: rate / exact = {r}");
-        let errors: Vec<f64> = [16, 32, 64]
-            .iter()
-            .map(|&n| vortex(Vortex::TaylorGreen, n, 0.8, 0.064 / n as f64, collision).1)
-            .collect();
-        for w in errors.windows(2) {
-            let order = (w[0] / w[1]).log2();
+        let (errors, orders) =
+            vortex_orders(Vortex::TaylorGreen, &[16, 32, 64], 0.8, 0.64, collision);
+        for order in orders {
             assert!(
                 order >= 1.9,
                 "{collision:?}: order {order} (errors {errors:?})"
@@ -196,21 +202,14 @@ fn beltrami_decay_rate_and_second_order_convergence_3d() {
     // order under diffusive scaling on 12^3, 24^3, 48^3
     let (r, _) = vortex(Vortex::Abc, 24, 0.8, 0.02, Collision::Bgk);
     assert!((r - 1.0).abs() < 0.005, "rate / exact = {r}");
-    let errors: Vec<f64> = [12, 24, 48]
-        .iter()
-        .map(|&n| {
-            vortex(
-                Vortex::Abc,
-                n,
-                0.8,
-                0.24 / n as f64,
-                Collision::Trt { magic: 3.0 / 16.0 },
-            )
-            .1
-        })
-        .collect();
-    for w in errors.windows(2) {
-        let order = (w[0] / w[1]).log2();
+    let (errors, orders) = vortex_orders(
+        Vortex::Abc,
+        &[12, 24, 48],
+        0.8,
+        0.24,
+        Collision::Trt { magic: 3.0 / 16.0 },
+    );
+    for order in orders {
         assert!(order >= 1.9, "order {order} (errors {errors:?})");
     }
 }

@@ -7,7 +7,7 @@ use super::cfd::cavity_validation;
 use super::{Check, Curve, Plot, Validation};
 use granflow_core::Result;
 use granflow_fluid::lbm::Collision;
-use granflow_fluid::lbm::analytic::{Vortex, poiseuille_error, vortex};
+use granflow_fluid::lbm::analytic::{Vortex, poiseuille_error, vortex, vortex_orders};
 
 const SRC_GINZBURG: &str =
     "Ginzburg, Verhaeghe & d'Humieres (2008), Commun. Comput. Phys. 3:427 (TRT, Lambda = 3/16)";
@@ -104,18 +104,15 @@ pub fn validate_vortex() -> Result<Validation> {
             src_tg,
         ));
         let ns = [16usize, 32, 64];
-        let e: Vec<f64> = ns
-            .iter()
-            .map(|&n| vortex(Vortex::TaylorGreen, n, 0.8, 0.064 / n as f64, collision).1)
-            .collect();
-        for k in 0..2 {
+        let (_, orders) = vortex_orders(Vortex::TaylorGreen, &ns, 0.8, 0.64, collision);
+        for (k, order) in orders.into_iter().enumerate() {
             val.checks.push(Check::absolute(
                 format!(
                     "Taylor-Green {name}: order of the velocity error {} -> {} (at least 1.9)",
                     ns[k],
                     ns[k + 1]
                 ),
-                (e[k] / e[k + 1]).log2(),
+                order,
                 2.0,
                 0.1,
                 src_tg,
@@ -131,34 +128,23 @@ pub fn validate_vortex() -> Result<Validation> {
         src_abc,
     ));
     let ns = [12usize, 24, 48];
-    let e: Vec<f64> = ns
-        .iter()
-        .map(|&n| {
-            vortex(
-                Vortex::Abc,
-                n,
-                0.8,
-                0.24 / n as f64,
-                Collision::Trt { magic: 3.0 / 16.0 },
-            )
-            .1
-        })
-        .collect();
-    for k in 0..2 {
+    let trt = Collision::Trt { magic: 3.0 / 16.0 };
+    let (_, orders) = vortex_orders(Vortex::Abc, &ns, 0.8, 0.24, trt);
+    for (k, order) in orders.into_iter().enumerate() {
         val.checks.push(Check::absolute(
             format!(
                 "ABC flow D3Q19 TRT: order of the velocity error {} -> {} (at least 1.9)",
                 ns[k],
                 ns[k + 1]
             ),
-            (e[k] / e[k + 1]).log2(),
+            order,
             2.0,
             0.1,
             src_abc,
         ));
     }
     val.notes.push(
-        "Orders are measured under diffusive scaling (tau fixed, u0 ~ 1/n) at lattice Mach <= 0.007 (2-D) and 0.012 (3-D); the equilibrium start state launches sound waves of relative size ~Ma (Mei et al. 2006) that add a phase-dependent error at higher Mach."
+        "Orders are measured under diffusive scaling (tau fixed, u0 ~ 1/n) from lattice Mach 0.07 (16^2) and 0.035 (12^3) down; the start state carries the exact pressure of each vortex."
             .into(),
     );
     Ok(val)

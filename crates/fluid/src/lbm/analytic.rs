@@ -188,3 +188,20 @@ pub fn run_decay<L: Lattice>(
     let measured = (e1 / e2).ln() / (2.0 * (steps - first) as f64);
     ((measured, u), steps)
 }
+
+/// The velocity error of `v` on each of the box sizes `ns` under diffusive scaling (tau
+/// fixed, amplitude `amp_n / n`), and the measured orders log2(e_k / e_k+1) between them.
+pub fn vortex_orders(
+    v: Vortex,
+    ns: &[usize],
+    tau: f64,
+    amp_n: f64,
+    collision: Collision,
+) -> (Vec<f64>, Vec<f64>) {
+    let errors: Vec<f64> = ns
+        .iter()
+        .map(|&n| vortex(v, n, tau, amp_n / n as f64, collision).1)
+        .collect();
+    let orders = errors.windows(2).map(|w| (w[0] / w[1]).log2()).collect();
+    (errors, orders)
+}

@@ -242,7 +242,6 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
     fn build_topology(&mut self) {
         let s = &self.settings;
         let (dim, n, p) = (s.dim, s.cells, self.padded);
-        let _ = p;
         // tags
         for z in 0..p[2] {
             for y in 0..p[1] {
