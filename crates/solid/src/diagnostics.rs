@@ -1,5 +1,5 @@
-//! Whole-system diagnostics: energies, momenta, wall loads. Reductions run over fixed chunks
-//! and are summed in order, so they are bit-identical for any thread count.
+//! Whole-system diagnostics: energies, momenta, wall loads, the pair virial. Reductions run
+//! over fixed chunks and are summed in order, so they are bit-identical for any thread count.
 
 use crate::contact::{ContactModel, NormalLaw};
 use crate::dem::{Dem, PASS_CHUNK};
@@ -152,6 +152,68 @@ fn pair_energies<L: NormalLaw>(dem: &Dem, law: &L) -> (f64, f64) {
     (elastic, long)
 }
 
+/// The pair virial W = sum over particle pairs of r_ij . F_ij, J, with r_ij = x_i - x_j the
+/// minimum-image separation and F_ij the force of j on i (positive for repulsion); the
+/// virial pressure is P V = sum m v^2 / 3 + W / 3.
+///
+/// Contacts: the normal force of the contact law at the current overlap and the current
+/// normal relative velocity (the dashpot, if any, sees the velocities as they are now, not the
+/// half-step velocities the stepper used); the tangential force is perpendicular to r_ij and
+/// adds nothing. Long-range pair forces (Coulomb, van der Waals), when active, are included.
+/// Walls are not pairs and are left out. One pass over the Verlet list (which holds every pair
+/// within reach), in fixed chunks: the same bits for any thread count.
+pub fn pair_virial(dem: &Dem) -> f64 {
+    match dem.settings.contact {
+        ContactModel::Linear(l) => pair_virial_with(dem, &l),
+        ContactModel::Hertz(h) => pair_virial_with(dem, &h),
+    }
+}
+
+fn pair_virial_with<L: NormalLaw>(dem: &Dem, law: &L) -> f64 {
+    let p = &dem.particles;
+    let list = &dem.list;
+    let domain = dem.settings.domain;
+    let lr = dem.settings.long_range;
+    let long_active = lr.is_active();
+    let n = p.len();
+    if list.offsets.len() != n + 1 {
+        return 0.0;
+    }
+    chunked_sum(n, |i| {
+        let mut w = 0.0;
+        let (xi, vi, ri, mi) = (p.position[i], p.velocity[i], p.radius[i], p.mass[i]);
+        for k in list.row(i) {
+            let j = list.neighbours[k] as usize;
+            let d = domain.separation(xi, p.position[j]);
+            let r2 = d.length_squared();
+            let rsum = ri + p.radius[j];
+            if r2 < rsum * rsum {
+                let r = r2.sqrt();
+                let normal = d * (1.0 / r);
+                let overlap = rsum - r;
+                let mj = p.mass[j];
+                let r_eff = ri * p.radius[j] / rsum;
+                let v_n = (vi - p.velocity[j]).dot(normal);
+                let f_n = law
+                    .evaluate(overlap, v_n, (mi * mj / (mi + mj)).sqrt(), r_eff)
+                    .force;
+                // r_ij . (f_n n) = f_n |r_ij|
+                w += f_n * r;
+            }
+            if long_active {
+                let r = r2.sqrt();
+                if let Some(c) = lr.coulomb {
+                    w += d.dot(c.force(p.charge[i], p.charge[j], d, r));
+                }
+                if let Some(v) = lr.van_der_waals {
+                    w -= v.magnitude(r - rsum, ri * p.radius[j] / rsum) * r;
+                }
+            }
+        }
+        w
+    })
+}
+
 /// Total linear momentum sum m v, kg m/s.
 pub fn linear_momentum(dem: &Dem) -> Vec3 {
     let p = &dem.particles;
@@ -179,4 +241,71 @@ pub fn max_speed(dem: &Dem) -> f64 {
         .par_iter()
         .map(|v| v.length())
         .reduce(|| 0.0, f64::max)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::contact::{LinearDamping, LinearSpringDashpot};
+    use crate::dem::DemSettings;
+    use crate::long_range::LongRange;
+    use crate::particles::Particles;
+    use granflow_core::Domain;
+
+    fn pair(periodic: bool, gap_shift: f64, k: f64) -> Dem {
+        let domain = Domain::new(Vec3::ZERO, Vec3::splat(0.01), [periodic; 3]);
+        let r = 0.5e-3;
+        let mut p = Particles::default();
+        // centres 2r - delta apart; with `periodic` the pair straddles the x faces
+        let delta = 2e-6;
+        let (xa, xb) = if periodic {
+            (0.01 - (r - 0.5 * delta) - gap_shift, r - 0.5 * delta)
+        } else {
+            (0.005, 0.005 + 2.0 * r - delta + gap_shift)
+        };
+        for (id, x) in [(1, xa), (2, xb)] {
+            let at = Vec3::new(x, 0.005, 0.005);
+            p.push(id, at, Vec3::ZERO, Vec3::ZERO, r, 2500.0, 0.0, 0);
+        }
+        let law = LinearSpringDashpot::new(k, LinearDamping::Coefficient(0.0), 2.0 / 7.0, 0.5);
+        let settings = DemSettings {
+            dt: 1e-7,
+            gravity: Vec3::ZERO,
+            domain,
+            contact: ContactModel::Linear(law),
+            friction: 0.0,
+            long_range: LongRange::default(),
+            skin: 1e-4,
+            max_overlap: 0.2,
+        };
+        let mut dem = Dem::new(settings, p, Vec::new());
+        dem.initialize().unwrap();
+        dem
+    }
+
+    /// Two overlapping spheres, linear spring without damping: W = k delta |r|, where
+    /// delta = 2 R - |r| (also across a periodic face, by the minimum image); zero once apart.
+    #[test]
+    fn pair_virial_of_two_overlapping_spheres() {
+        let k = 1000.0;
+        for periodic in [false, true] {
+            let dem = pair(periodic, 0.0, k);
+            let dist = 1e-3 - 2e-6;
+            let delta = 1e-3 - dist;
+            let w = pair_virial(&dem);
+            let expected = k * delta * dist;
+            assert!(
+                ((w - expected) / expected).abs() < 1e-6,
+                "periodic {periodic}: {w} vs {expected}"
+            );
+            // equals r . F from the force the stepper applied to particle 1
+            let d = dem
+                .settings
+                .domain
+                .separation(dem.particles.position[0], dem.particles.position[1]);
+            let rf = d.dot(dem.particles.force[0]);
+            assert!(((w - rf) / rf).abs() < 1e-12, "{w} vs {rf}");
+            assert_eq!(pair_virial(&pair(periodic, 4e-6, k)), 0.0);
+        }
+    }
 }

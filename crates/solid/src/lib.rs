@@ -13,10 +13,13 @@
 //! - [`neighbour`]: linked cells and the Verlet list with contact history
 //! - [`dem`]: the stepper
 //! - [`diagnostics`]: energies and momenta
+//!
+//! Hard-sphere event-driven dynamics, after the lecture's section 1B: [`hard`].
 
 pub mod contact;
 pub mod dem;
 pub mod diagnostics;
+pub mod hard;
 pub mod long_range;
 pub mod neighbour;
 pub mod particles;
