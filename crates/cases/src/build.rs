@@ -129,7 +129,7 @@ fn contact_times(
     }
 }
 
-fn wall_motion(m: &Motion, normal: Vec3, g: f64) -> WallMotion {
+pub(crate) fn wall_motion(m: &Motion, normal: Vec3, g: f64) -> WallMotion {
     match m.kind.as_str() {
         "sinusoidal" => {
             let f = m.frequency.unwrap();
@@ -151,7 +151,7 @@ fn wall_motion(m: &Motion, normal: Vec3, g: f64) -> WallMotion {
 }
 
 /// Diameter range of a species, m.
-fn diameter_range(s: &Species) -> (f64, f64) {
+pub(crate) fn diameter_range(s: &Species) -> (f64, f64) {
     match (s.diameter, s.diameter_range) {
         (Some(d), _) => (d, d),
         (None, Some([a, b])) => (a, b),

@@ -16,6 +16,9 @@ pub struct Case {
     pub run: Run,
     #[serde(default)]
     pub output: Output,
+    /// which particle model: soft-sphere DEM (default) or hard-sphere event-driven
+    #[serde(default)]
+    pub solid: SolidConfig,
     pub domain: DomainConfig,
     /// the particle contact law (required when the case has particles)
     pub contact: Option<ContactConfig>,
@@ -79,6 +82,13 @@ pub struct Run {
     pub adaptive_dt: bool,
     /// fluid: stop at steady state, when max |u^n+1 - u^n| / dt falls below this, m/s^2
     pub steady_tolerance: Option<f64>,
+    /// hard spheres: stop after this many collisions per particle (N C collisions in all,
+    /// DynamO's convention); with run.duration, whichever comes first
+    pub collisions_per_particle: Option<f64>,
+    /// hard spheres: collisions per particle run before the measuring window opens
+    /// (pressure, collision frequency); they count towards collisions_per_particle
+    #[serde(default)]
+    pub warmup_collisions_per_particle: f64,
 }
 
 fn default_dt_safety() -> f64 {
@@ -119,6 +129,8 @@ impl Default for Run {
             dt_safety: default_dt_safety(),
             adaptive_dt: false,
             steady_tolerance: None,
+            collisions_per_particle: None,
+            warmup_collisions_per_particle: 0.0,
         }
     }
 }
@@ -138,6 +150,13 @@ pub struct Output {
     /// steps between checkpoints; 0 = only at the end (and when stopped)
     #[serde(default)]
     pub checkpoint_every: u64,
+    /// hard spheres: simulated time between rows of series.csv, s (default: 10 Enskog
+    /// mean free times at the start); states are advanced to each row's time
+    pub interval: Option<f64>,
+    /// hard spheres: simulated time between particle snapshots, s (none: first and last)
+    pub vtk_interval: Option<f64>,
+    /// hard spheres: simulated time between checkpoints, s (none: only at the end)
+    pub checkpoint_interval: Option<f64>,
 }
 
 fn default_every() -> u64 {
@@ -154,6 +173,9 @@ impl Default for Output {
             vtk_every: 0,
             vtk: true,
             checkpoint_every: 0,
+            interval: None,
+            vtk_interval: None,
+            checkpoint_interval: None,
         }
     }
 }
@@ -241,6 +263,37 @@ pub struct PlaneConfig {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
+pub struct SolidConfig {
+    /// "soft-sphere" (DEM, time driven) or "hard-sphere" (event driven)
+    #[serde(default = "default_solid_model")]
+    pub model: String,
+    /// hard spheres: the cell width is at least this times the mean spacing (V/N)^(1/3)
+    /// and at least the largest diameter (0: the diameter, fastest in benchmarks)
+    #[serde(default)]
+    pub cell_spacing_factor: f64,
+}
+
+fn default_solid_model() -> String {
+    "soft-sphere".into()
+}
+
+impl Default for SolidConfig {
+    fn default() -> Self {
+        SolidConfig {
+            model: default_solid_model(),
+            cell_spacing_factor: 0.0,
+        }
+    }
+}
+
+impl SolidConfig {
+    pub fn hard(&self) -> bool {
+        self.model == "hard-sphere"
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ContactConfig {
     /// "linear" (spring-dashpot) or "hertz"
     #[serde(default = "default_model")]
@@ -267,6 +320,23 @@ pub struct ContactConfig {
     pub friction: f64,
     /// particle-wall friction (default: `friction`)
     pub wall_friction: Option<f64>,
+    /// hard spheres: tangential restitution beta in [-1, 1] (-1 smooth, no rotation; +1
+    /// perfectly rough)
+    pub tangential_restitution: Option<f64>,
+    /// hard spheres: normal restitution against walls (default `restitution`)
+    pub wall_restitution: Option<f64>,
+    /// hard spheres: tangential restitution against walls (default `tangential_restitution`)
+    pub wall_tangential_restitution: Option<f64>,
+    /// hard spheres: "constant" or "viscoelastic" (e = 1 - (1 - e) (v / reference_speed)^(1/5))
+    pub restitution_model: Option<String>,
+    /// hard spheres: impact speed at which the viscoelastic law gives `restitution`, m/s
+    pub reference_speed: Option<f64>,
+    /// hard spheres: impacts slower than this are elastic, m/s
+    pub elastic_below: Option<f64>,
+    /// hard spheres: "none" or "tc" (Luding & McNamara 1998)
+    pub collapse: Option<String>,
+    /// hard spheres: the TC model's time t_c, s
+    pub tc: Option<f64>,
 }
 
 fn default_model() -> String {
@@ -337,6 +407,17 @@ pub struct ParticlesConfig {
     /// explicit particles (placement = "list")
     #[serde(default)]
     pub list: Vec<ParticleSpec>,
+    /// hard spheres: total number of particles (overrides species counts; with
+    /// solid_fraction the domain is scaled about domain.lo to fit)
+    pub count: Option<usize>,
+    /// hard spheres: solid fraction to fill (placement "packing" by default)
+    pub solid_fraction: Option<f64>,
+    /// hard spheres: Maxwell-Boltzmann start at this granular temperature
+    /// T = <|v - u|^2> / 3, m^2/s^2 (instead of velocity_spread)
+    pub temperature: Option<f64>,
+    /// hard spheres, placement "packing": Lubachevsky-Stillinger growth rate
+    /// kappa = (d sigma / dt) / sqrt(T) (dimensionless)
+    pub growth_rate: Option<f64>,
 }
 
 impl Default for ParticlesConfig {
@@ -352,6 +433,10 @@ impl Default for ParticlesConfig {
             rate: None,
             allow_overlap: false,
             list: Vec::new(),
+            count: None,
+            solid_fraction: None,
+            temperature: None,
+            growth_rate: None,
         }
     }
 }
@@ -586,6 +671,17 @@ impl Case {
         if let Some(fluid) = &self.fluid {
             fluid.validate(self)?;
         }
+        match self.solid.model.as_str() {
+            "soft-sphere" => self.validate_soft_only()?,
+            "hard-sphere" => return crate::hard_run::validate(self),
+            other => {
+                return Err(Error::input(
+                    "solid.model",
+                    other,
+                    "unknown particle model: use \"soft-sphere\" or \"hard-sphere\"",
+                ));
+            }
+        }
         let Some(c) = &self.contact else {
             if self.fluid.is_none() {
                 return Err(Error::input(
@@ -761,7 +857,59 @@ impl Case {
     }
 }
 
-fn check_restitution(e: f64) -> Result<()> {
+impl Case {
+    /// Keys that only the hard-sphere engine reads are refused in a soft-sphere case.
+    fn validate_soft_only(&self) -> Result<()> {
+        let mut given: Vec<&str> = Vec::new();
+        if let Some(c) = &self.contact {
+            let hard = [
+                (
+                    "contact.tangential_restitution",
+                    c.tangential_restitution.is_some(),
+                ),
+                ("contact.wall_restitution", c.wall_restitution.is_some()),
+                (
+                    "contact.wall_tangential_restitution",
+                    c.wall_tangential_restitution.is_some(),
+                ),
+                ("contact.restitution_model", c.restitution_model.is_some()),
+                ("contact.reference_speed", c.reference_speed.is_some()),
+                ("contact.elastic_below", c.elastic_below.is_some()),
+                ("contact.collapse", c.collapse.is_some()),
+                ("contact.tc", c.tc.is_some()),
+            ];
+            given.extend(hard.iter().filter(|(_, g)| *g).map(|(k, _)| *k));
+        }
+        let p = &self.particles;
+        let more = [
+            ("particles.count", p.count.is_some()),
+            ("particles.solid_fraction", p.solid_fraction.is_some()),
+            ("particles.temperature", p.temperature.is_some()),
+            ("particles.growth_rate", p.growth_rate.is_some()),
+            (
+                "run.collisions_per_particle",
+                self.run.collisions_per_particle.is_some(),
+            ),
+            ("output.interval", self.output.interval.is_some()),
+            ("output.vtk_interval", self.output.vtk_interval.is_some()),
+            (
+                "output.checkpoint_interval",
+                self.output.checkpoint_interval.is_some(),
+            ),
+        ];
+        given.extend(more.iter().filter(|(_, g)| *g).map(|(k, _)| *k));
+        if let Some(k) = given.first() {
+            return Err(Error::input(
+                *k,
+                "(given)",
+                "only the hard-sphere engine reads this key: set solid.model = \"hard-sphere\"",
+            ));
+        }
+        Ok(())
+    }
+}
+
+pub(crate) fn check_restitution(e: f64) -> Result<()> {
     if e > 0.0 && e <= 1.0 {
         Ok(())
     } else {

@@ -4,6 +4,7 @@
 //! - [`fluid_config`]: the `[grid]` and `[fluid]` sections of CFD cases
 //! - [`fluid_run`]: the CFD run driver (fields as VTK image data, centreline samples)
 //! - [`lbm_run`]: the lattice Boltzmann run driver (SI to lattice units, limits, outputs)
+//! - [`hard_run`]: the hard-sphere event-driven run driver (packing, outputs at fixed times)
 //! - [`build`]: scenario builders (walls, placement, pouring) and derived quantities
 //! - [`lammps`]: LAMMPS `atom_style sphere` data files as start states
 //! - [`run`]: the run driver and its outputs (summary.json, series.csv, VTK, checkpoints)
@@ -17,6 +18,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod fluid_config;
 pub mod fluid_run;
+pub mod hard_run;
 pub mod lammps;
 pub mod lbm_run;
 pub mod output;

@@ -4,6 +4,7 @@
 
 pub mod cfd;
 pub mod lbm;
+pub mod soft_gas;
 
 use crate::build::{self, Scenario};
 use crate::config::parse_case;

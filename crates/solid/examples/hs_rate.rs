@@ -23,7 +23,7 @@ fn main() {
     };
     let t0 = Instant::now();
     let (x, rep) =
-        lubachevsky_stillinger(&settings, &vec![a; n], &vec![1.0; n], 0.1, 1.0, 1).unwrap();
+        lubachevsky_stillinger(&settings, &[], &vec![a; n], &vec![1.0; n], 0.1, 1.0, 1).unwrap();
     eprintln!("packing {:.2} s {:?}", t0.elapsed().as_secs_f64(), rep);
     let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(2);
     let v = maxwell_velocities(&vec![1.0; n], 1.0, &mut rng);

@@ -378,8 +378,7 @@ impl HardSpheres {
     /// Call after construction and after any change made from outside (velocities rescaled,
     /// growth switched).
     pub fn initialize(&mut self, max_diameter: f64) -> Result<()> {
-        self.sync_all();
-        self.build_cells(max_diameter)?;
+        self.build_grid(max_diameter)?;
         self.check_overlaps()?;
         self.stats.ke = self.kinetic_energy();
         self.stats.ke_time = self.time;
@@ -389,6 +388,14 @@ impl HardSpheres {
         self.calendar
             .set_all((0..self.len()).map(|i| self.events[i].time.min(self.exit_time[i])));
         Ok(())
+    }
+
+    /// Advances every particle to now and sorts them into cells for spheres up to
+    /// `max_diameter` (m), without predicting: the first half of [`HardSpheres::initialize`],
+    /// and what [`HardSpheres::restore`] needs before it.
+    pub fn build_grid(&mut self, max_diameter: f64) -> Result<()> {
+        self.sync_all();
+        self.build_cells(max_diameter)
     }
 
     /// Advances every particle to the current time (changes round-off, not the physics).
@@ -1216,7 +1223,7 @@ impl HardSpheres {
     }
 
     /// Restores what [`HardSpheres::save`] wrote into a system built from the same case
-    /// (and `initialize`d, so cells and walls are set up).
+    /// (with [`HardSpheres::build_grid`] or `initialize`, so cells and walls are set up).
     pub fn restore(&mut self, arrays: &[Vec<f64>]) -> Result<()> {
         let bad = |what: &str| {
             Error::input(

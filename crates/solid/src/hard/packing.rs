@@ -12,6 +12,7 @@
 //! jams early, near 0.64 at the fastest (random close packing).
 
 use super::{Body, HardSphereSettings, HardSpheres};
+use crate::walls::PlaneWall;
 use granflow_core::{Error, Result, Vec3};
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -166,11 +167,13 @@ pub fn set_temperature(v: &mut [Vec3], mass: &[f64], temperature: f64) {
 }
 
 /// Grows random points into spheres of the given final radii (m) until they fill
-/// `solid_fraction` of the box, at growth rate `kappa` (see the module notes) and
+/// `solid_fraction` of the box (between `walls`, held at rest, elastic), at growth rate
+/// `kappa` (see the module notes) and
 /// temperature `temperature` (m^2/s^2). The radii must fill exactly that fraction at scale 1.
 /// Returns the final positions (no overlaps) and the report.
 pub fn lubachevsky_stillinger(
     settings: &HardSphereSettings,
+    walls: &[PlaneWall],
     radius: &[f64],
     mass: &[f64],
     kappa: f64,
@@ -207,15 +210,25 @@ pub fn lubachevsky_stillinger(
         .collect();
     let mut settings = settings.clone();
     settings.gravity = Vec3::ZERO;
+    // walls stay where they rest while the spheres grow
+    let walls = walls
+        .iter()
+        .map(|w| PlaneWall {
+            motion: crate::walls::WallMotion::Fixed,
+            ..w.clone()
+        })
+        .collect();
+    settings.law = super::CollisionLaw::ELASTIC;
+    settings.wall_law = super::CollisionLaw::ELASTIC;
+    settings.collapse = super::Collapse::None;
     let mut hs = HardSpheres::new(
         settings,
-        Vec::new(),
+        walls,
         bodies,
         mass.to_vec(),
         (1..=n as u64).collect(),
         vec![0; n],
     )?;
-    hs.walls = Vec::new();
     let mean_diameter = 2.0 * radius.iter().sum::<f64>() / n as f64;
     // d sigma / dt = 2 a_mean gamma = kappa sqrt(T)
     let gamma = kappa * temperature.sqrt() / mean_diameter;

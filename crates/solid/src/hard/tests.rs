@@ -50,7 +50,7 @@ fn gas(n: usize, phi: f64, seed: u64) -> HardSpheres {
     let x = if phi <= 0.2 {
         random_start(&s, &vec![a; n], 1.0, &mut rng).unwrap()
     } else {
-        lubachevsky_stillinger(&s, &vec![a; n], &vec![1.0; n], 0.1, 1.0, seed)
+        lubachevsky_stillinger(&s, &[], &vec![a; n], &vec![1.0; n], 0.1, 1.0, seed)
             .unwrap()
             .0
     };
@@ -230,7 +230,8 @@ fn packing_reaches_0_60_without_overlap() {
     let phi = 0.60;
     let side = (n as f64 * 4.0 / 3.0 * std::f64::consts::PI * a * a * a / phi).cbrt();
     let s = settings([0.0; 3], [side; 3], [true; 3], Vec3::ZERO);
-    let (x, report) = lubachevsky_stillinger(&s, &vec![a; n], &vec![1.0; n], 0.05, 1.0, 7).unwrap();
+    let (x, report) =
+        lubachevsky_stillinger(&s, &[], &vec![a; n], &vec![1.0; n], 0.05, 1.0, 7).unwrap();
     assert!((report.solid_fraction - phi).abs() < 1e-12, "{report:?}");
     // brute force over all pairs, minimum image: no overlap beyond round-off
     let mut worst = f64::INFINITY;
