@@ -544,7 +544,24 @@ pub fn build(case: &Case, restart: Option<&[Vec<f64>]>) -> Result<HardScenario> 
                 ));
                 x
             }
-            "random" => random_start(&settings, &radius, 1.0, &mut rng)?,
+            "random" => match &p.region {
+                // sample inside the region, kept off its faces where it is narrower than
+                // the box
+                Some(reg) => {
+                    let mut inner = settings.clone();
+                    let (lo, hi) = (
+                        Vec3::from(reg.lo).max(domain.lo),
+                        Vec3::from(reg.hi).min(domain.hi),
+                    );
+                    for k in 0..3 {
+                        inner.domain.periodic[k] &= lo[k] <= domain.lo[k] && hi[k] >= domain.hi[k];
+                    }
+                    inner.domain.lo = lo;
+                    inner.domain.hi = hi;
+                    random_start(&inner, &radius, 1.0, &mut rng)?
+                }
+                None => random_start(&settings, &radius, 1.0, &mut rng)?,
+            },
             _ => p.list.iter().map(|q| Vec3::from(q.position)).collect(),
         }
     };

@@ -77,6 +77,53 @@ fn check(p: f64, particles: usize, collisions_per_particle: f64) {
         g.collision_frequency,
         100.0 * eo
     );
+    // Issue #3, point 5: the hard-sphere engine on the same gas (N, p, sizes, kT/m = 1)
+    // gives the same pressure and collision frequency within 2 % (stiff springs).
+    let h = hard_sphere_gas(p, particles);
+    let (hz, ho) = (
+        f(&h["compressibility"]),
+        f(&h["collision_frequency"]) / f(&h["granular_temperature"]).sqrt(),
+    );
+    let so = g.collision_frequency / g.temperature.sqrt();
+    eprintln!(
+        "p = {p}: soft / hard Z {:.5} / {hz:.5} ({:+.3} %), omega/sqrt(T) {so:.3} / {ho:.3} ({:+.3} %)",
+        g.compressibility,
+        100.0 * (g.compressibility / hz - 1.0),
+        100.0 * (so / ho - 1.0)
+    );
+    assert!(
+        (g.compressibility / hz - 1.0).abs() < 0.02,
+        "Z soft {} hard {hz}",
+        g.compressibility
+    );
+    assert!((so / ho - 1.0).abs() < 0.02, "omega soft {so} hard {ho}");
+}
+
+fn f(v: &serde_json::Value) -> f64 {
+    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
+}
+
+/// The event-driven engine on the gas of [`soft_sphere_gas`]: results of summary.json.
+fn hard_sphere_gas(p: f64, particles: usize) -> serde_json::Value {
+    use granflow_cases::{Quiet, RunOptions, parse_case, run_case};
+    let text = include_str!("../../../examples/hard-sphere-gas.toml");
+    let set = [
+        format!("particles.solid_fraction={p}"),
+        format!("particles.count={particles}"),
+        "particles.temperature=1.0".into(),
+        format!("species=[{{ name = \"glass\", density = 2500.0, diameter = {DIAMETER:e} }}]"),
+    ];
+    let case = parse_case(text, &set).unwrap();
+    let out = std::env::temp_dir().join(format!("granflow-hs-vs-soft-{p}-{}", std::process::id()));
+    let opts = RunOptions {
+        out,
+        restart: None,
+        stop: std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false)),
+    };
+    run_case(&case, std::path::Path::new("."), &opts, &mut Quiet)
+        .unwrap()
+        .summary["results"]
+        .clone()
 }
 
 /// p = 0.05: Z_CS = 1.22744, omega sigma / sqrt(kT/m) = 0.7699.
