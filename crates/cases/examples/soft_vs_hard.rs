@@ -443,7 +443,7 @@ fn main() -> Result<()> {
         let mark = if s.from_packing { " †" } else { "" };
         let enskog = 4.0 * (6.0 / PI) * phi * contact_value(*phi) * PI.sqrt();
         println!(
-            "| {phi} | {n} | {c} (+{w} warm-up) | {:.4} ± {:.4}{mark} | {:.4} | {:.4} | {:.4} ± {:.4}{mark} | {:.4} | {:.4} | {:.2}{mark} | {:.3} | {:.0} |",
+            "| {phi} | {n} | {c} (+{w} warm-up) | {:.4} ± {:.4}{mark} | {:.4} | {:.4} | {:.4} ± {:.4}{mark} | {:.4} | {:.4} | {:.2}{mark} | {:.3} | {} |",
             s.z,
             s.z_err,
             h.z,
@@ -454,7 +454,14 @@ fn main() -> Result<()> {
             enskog,
             s.wall_s,
             h.loop_s,
-            s.wall_s / h.loop_s
+            {
+                let r = s.wall_s / h.loop_s;
+                if r < 10.0 {
+                    format!("{r:.1}")
+                } else {
+                    format!("{r:.0}")
+                }
+            }
         );
         debug_assert!(
             (enskog - enskog_collision_frequency(*phi, DIAMETER, 1.0) * DIAMETER).abs() < 1e-12

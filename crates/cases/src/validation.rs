@@ -3,6 +3,7 @@
 //! `granflow validate` turns these into a report with plots; the tests in tests/ assert them.
 
 pub mod cfd;
+pub mod hard;
 pub mod lbm;
 pub mod soft_gas;
 
@@ -1310,4 +1311,8 @@ pub const CASES: &[Case] = &[
     ("lbm-cavity", lbm::validate_cavity),
     ("lbm-poiseuille", lbm::validate_poiseuille),
     ("lbm-vortex", lbm::validate_vortex),
+    ("hs-gas", hard::validate_gas),
+    ("hs-cooling", hard::validate_cooling),
+    ("hs-packing", hard::validate_packing),
+    ("hs-soft", hard::validate_soft),
 ];

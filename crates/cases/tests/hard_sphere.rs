@@ -10,35 +10,17 @@ use granflow_core::Error;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
-const GAS: &str = include_str!("../../../examples/hard-sphere-gas.toml");
+use granflow_cases::validation::hard::{GAS, cooling, gas, kolafa_labik_malijevsky as klm};
 
 fn run(text: &str, set: &[&str], name: &str) -> serde_json::Value {
     let set: Vec<String> = set.iter().map(|s| s.to_string()).collect();
-    let case = parse_case(text, &set).expect("case parses");
-    let out = std::env::temp_dir().join(format!("granflow-hs-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&out);
-    let opts = RunOptions {
-        out: out.clone(),
-        restart: None,
-        stop: Arc::new(AtomicBool::new(false)),
-    };
-    let outcome = run_case(&case, std::path::Path::new("."), &opts, &mut Quiet).expect("run");
-    assert_eq!(
-        outcome.summary["status"], "completed",
-        "{}",
-        outcome.summary
-    );
-    outcome.summary
+    let s = granflow_cases::validation::hard::run_text(text, &set, name).expect("run");
+    assert_eq!(s["status"], "completed", "{s}");
+    s
 }
 
 fn f(v: &serde_json::Value) -> f64 {
     v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
-}
-
-/// Kolafa, Labik & Malijevsky (2004, Phys. Chem. Chem. Phys. 6, 2335), the more accurate
-/// equation of state, printed beside Carnahan-Starling to show where CS itself is off.
-fn klm(p: f64) -> f64 {
-    (1.0 + p + p * p - 2.0 / 3.0 * p.powi(3) * (1.0 + p)) / (1.0 - p).powi(3)
 }
 
 #[test]
@@ -48,12 +30,7 @@ fn pressure_follows_carnahan_starling() {
     // the simulation data at p = 0.45 (KLM 2004); the statistical error of 400,000
     // collisions is below 0.2 %.
     for phi in [0.05, 0.1, 0.2, 0.3, 0.4, 0.45] {
-        let s = run(
-            GAS,
-            &[&format!("particles.solid_fraction={phi}")],
-            &format!("cs{phi}"),
-        );
-        let r = &s["results"];
+        let r = &gas(phi, &[]).unwrap();
         assert_eq!(f(&r["particles"]), 2000.0);
         let z = f(&r["compressibility"]);
         let z_cs = carnahan_starling(phi);
@@ -77,15 +54,7 @@ fn collision_frequency_matches_enskog_at_low_density() {
     // Enskog: omega = 4 n sigma^2 g(sigma) sqrt(pi T), g(sigma) = (1 - p/2)/(1 - p)^3
     // (Chapman & Cowling 1970, section 16.5). Acceptance: within 2 % (issue #3, point 2).
     for phi in [0.01, 0.05] {
-        let s = run(
-            GAS,
-            &[
-                &format!("particles.solid_fraction={phi}"),
-                "particles.placement=\"random\"",
-            ],
-            &format!("enskog{phi}"),
-        );
-        let r = &s["results"];
+        let r = &gas(phi, &["particles.placement=\"random\""]).unwrap();
         let omega = f(&r["collision_frequency"]);
         let expected = enskog_collision_frequency(phi, 1e-3, f(&r["granular_temperature"]));
         let err = omega / expected - 1.0;
@@ -153,45 +122,16 @@ fn uniform_start_is_rejected_by_the_goodness_of_fit() {
 /// Granular Gases", eq. 6.15 with the Enskog factor). Acceptance (issue #3, point 4): within
 /// 5 % over two decades of temperature, N >= 10,000, dilute, e = 0.9 and 0.99.
 fn haff(e: f64, phi: f64) {
-    let case = parse_case(
-        GAS,
-        &[
-            format!("contact.restitution={e}"),
-            "particles.count=10000".into(),
-            format!("particles.solid_fraction={phi}"),
-            "particles.placement=\"random\"".into(),
-        ],
-    )
-    .unwrap();
-    let HardScenario {
-        mut hs, derived, ..
-    } = hard_run::build(&case, None).unwrap();
-    let get = |k: &str| derived.iter().find(|(n, _)| n == k).unwrap().1;
-    let t0 = get("haff_time");
-    let temp0 = hs.granular_temperature();
-    // first-order Sonine correction of the cooling rate: 1 + 3 a2 / 16, a2 from van Noije &
-    // Ernst (1998) — below 0.3 % here, so left out
-    let mut worst: f64 = 0.0;
-    let mut k = 0;
-    loop {
-        k += 1;
-        // samples evenly spaced in log T: 1 + t/t0 = 10^(k/20)
-        let t = t0 * (10f64.powf(k as f64 / 20.0) - 1.0);
-        hs.run(t, u64::MAX).unwrap();
-        let temp = hs.granular_temperature();
-        let expected = temp0 / (1.0 + t / t0).powi(2);
-        worst = worst.max((temp / expected - 1.0).abs());
-        if temp < temp0 / 100.0 {
-            break;
-        }
-    }
+    let c = cooling(e, phi, 10_000).unwrap();
+    let last = c.points.last().unwrap().1;
     eprintln!(
-        "e {e}, phi {phi}: T fell by {:.1}x in {} collisions per particle; largest deviation from Haff {:.3} %",
-        temp0 / hs.granular_temperature(),
-        hs.stats.collisions as f64 / hs.len() as f64,
-        100.0 * worst
+        "e {e}, phi {phi}: T fell by {:.1}x in {:.1} collisions per particle; largest deviation from Haff {:.3} %",
+        1.0 / last,
+        c.collisions_per_particle,
+        100.0 * c.worst
     );
-    assert!(worst < 0.05, "e = {e}: {worst}");
+    assert!(last <= 0.01, "two decades");
+    assert!(c.worst < 0.05, "e = {e}: {}", c.worst);
 }
 
 #[test]

@@ -103,27 +103,11 @@ fn f(v: &serde_json::Value) -> f64 {
     v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
 }
 
-/// The event-driven engine on the gas of [`soft_sphere_gas`]: results of summary.json.
+/// The event-driven engine on the gas of [`soft_sphere_gas`] (same N, p, diameter, density,
+/// kT/m = 1): summary.json "results".
 fn hard_sphere_gas(p: f64, particles: usize) -> serde_json::Value {
-    use granflow_cases::{Quiet, RunOptions, parse_case, run_case};
-    let text = include_str!("../../../examples/hard-sphere-gas.toml");
-    let set = [
-        format!("particles.solid_fraction={p}"),
-        format!("particles.count={particles}"),
-        "particles.temperature=1.0".into(),
-        format!("species=[{{ name = \"glass\", density = 2500.0, diameter = {DIAMETER:e} }}]"),
-    ];
-    let case = parse_case(text, &set).unwrap();
-    let out = std::env::temp_dir().join(format!("granflow-hs-vs-soft-{p}-{}", std::process::id()));
-    let opts = RunOptions {
-        out,
-        restart: None,
-        stop: std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false)),
-    };
-    run_case(&case, std::path::Path::new("."), &opts, &mut Quiet)
-        .unwrap()
-        .summary["results"]
-        .clone()
+    let n = format!("particles.count={particles}");
+    granflow_cases::validation::hard::gas(p, &["particles.temperature=1.0", &n]).unwrap()
 }
 
 /// p = 0.05: Z_CS = 1.22744, omega sigma / sqrt(kT/m) = 0.7699.
