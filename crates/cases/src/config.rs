@@ -268,9 +268,14 @@ pub struct SolidConfig {
     #[serde(default = "default_solid_model")]
     pub model: String,
     /// hard spheres: the cell width is at least this times the mean spacing (V/N)^(1/3)
-    /// and at least the largest diameter (0: the diameter, fastest in benchmarks)
-    #[serde(default)]
+    /// and at least the largest diameter (0.6, fastest in benchmarks from solid fraction
+    /// 0.01 to 0.4; DynamO uses 1)
+    #[serde(default = "default_cell_spacing_factor")]
     pub cell_spacing_factor: f64,
+}
+
+fn default_cell_spacing_factor() -> f64 {
+    0.6
 }
 
 fn default_solid_model() -> String {
@@ -281,7 +286,7 @@ impl Default for SolidConfig {
     fn default() -> Self {
         SolidConfig {
             model: default_solid_model(),
-            cell_spacing_factor: 0.0,
+            cell_spacing_factor: default_cell_spacing_factor(),
         }
     }
 }

@@ -186,6 +186,7 @@ pub fn validate(case: &Case) -> Result<()> {
             ));
         }
     }
+    non_negative("solid.cell_spacing_factor", case.solid.cell_spacing_factor)?;
     if case.species.is_empty() {
         return Err(Error::input(
             "species",

@@ -40,7 +40,7 @@ use crate::walls::{PlaneWall, WallMotion};
 use calendar::Calendar;
 pub use collide::{CollisionLaw, Q_SPHERE, Restitution};
 use granflow_core::{Domain, Error, Result, Vec3};
-use predict::{VibratingGap, closing_root, pair_time, pair_time_fixed};
+use predict::{VibratingGap, closing_root, pair_time, pair_time_or_never};
 
 /// How repeated collisions in a dense dissipative cluster are kept finite.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -608,14 +608,26 @@ impl HardSpheres {
     /// neighbour cells, offered to `best`. Written as plain loops: this is the hot path.
     #[inline(always)]
     fn scan_pairs(&self, i: usize, range: [[i32; 2]; 3], best: &mut Top2) {
-        let now = self.time;
-        let bi = self.bodies[i];
-        let s = self.scale_at(now);
-        let grow = self.growth_rate;
-        let g = self.settings.gravity;
-        let gravity = self.gravity_on;
         let cells = &self.cells;
-        let c = cells.coords(self.cell[i] as usize);
+        let ci = self.cell[i] as usize;
+        let c = cells.coords(ci);
+        let interior = (0..3).all(|k| {
+            c[k] as i64 + range[k][0] as i64 >= 0
+                && c[k] as i64 + (range[k][1] as i64) < cells.n[k] as i64
+        });
+        let (nx, nxy) = (cells.n[0] as i64, (cells.n[0] * cells.n[1]) as i64);
+        if interior {
+            // no wrapping, no shift: the common case
+            for dz in range[2][0]..=range[2][1] {
+                for dy in range[1][0]..=range[1][1] {
+                    let row = ci as i64 + dz as i64 * nxy + dy as i64 * nx;
+                    for dx in range[0][0]..=range[0][1] {
+                        self.scan_cell(i, (row + dx as i64) as usize, Vec3::ZERO, best);
+                    }
+                }
+            }
+            return;
+        }
         for dz in range[2][0]..=range[2][1] {
             let Some((z, sz)) = wrap_axis(cells, 2, c[2], dz) else {
                 continue;
@@ -628,45 +640,60 @@ impl HardSpheres {
                     let Some((x, sx)) = wrap_axis(cells, 0, c[0], dx) else {
                         continue;
                     };
-                    // i's position seen from this image of the cell
-                    let xi = bi.x - Vec3::new(sx, sy, sz);
-                    let mut j = self.head[(z * cells.n[1] + y) * cells.n[0] + x];
-                    while j != NIL {
-                        let ju = j as usize;
-                        let bj = &self.bodies[ju];
-                        j = self.next[ju];
-                        if ju == i {
-                            continue;
-                        }
-                        let dt = now - bj.t;
-                        let (mut xj, mut vj) = (bj.x + dt * bj.v, bj.v);
-                        if gravity {
-                            xj += (0.5 * dt * dt) * g;
-                            vj += dt * g;
-                        }
-                        let r = xj - xi;
-                        let v = vj - bi.v;
-                        let a = bi.a + bj.a;
-                        let t = if grow == 0.0 {
-                            pair_time_fixed(r, v, a * s)
-                        } else {
-                            pair_time(
-                                r.length_squared(),
-                                r.dot(v),
-                                v.length_squared(),
-                                a * s,
-                                a * grow,
-                            )
-                        };
-                        if let Some(t) = t {
-                            best.offer(Event {
-                                time: now + t,
-                                partner: ju as u32,
-                                stamp: self.counter[ju],
-                            });
-                        }
-                    }
+                    let cell = (z * cells.n[1] + y) * cells.n[0] + x;
+                    self.scan_cell(i, cell, Vec3::new(sx, sy, sz), best);
                 }
+            }
+        }
+    }
+
+    /// The collisions of i (at the current time) with the particles of one cell, whose
+    /// positions are seen shifted by `shift` (a periodic image).
+    #[inline(always)]
+    fn scan_cell(&self, i: usize, cell: usize, shift: Vec3, best: &mut Top2) {
+        let now = self.time;
+        let bi = &self.bodies[i];
+        let s = self.scale_at(now);
+        let grow = self.growth_rate;
+        let g = self.settings.gravity;
+        // i's position seen from this image of the cell
+        let xi = bi.x - shift;
+        let mut j = self.head[cell];
+        while j != NIL {
+            let ju = j as usize;
+            let bj = &self.bodies[ju];
+            j = self.next[ju];
+            if ju == i {
+                continue;
+            }
+            let dt = now - bj.t;
+            let (mut xj, mut vj) = (bj.x + dt * bj.v, bj.v);
+            if self.gravity_on {
+                xj += (0.5 * dt * dt) * g;
+                vj += dt * g;
+            }
+            let r = xj - xi;
+            let v = vj - bi.v;
+            let a = bi.a + bj.a;
+            let t = if grow == 0.0 {
+                pair_time_or_never(r, v, a * s)
+            } else {
+                pair_time(
+                    r.length_squared(),
+                    r.dot(v),
+                    v.length_squared(),
+                    a * s,
+                    a * grow,
+                )
+                .unwrap_or(f64::INFINITY)
+            };
+            let t = now + t;
+            if t < best.second.time {
+                best.offer(Event {
+                    time: t,
+                    partner: ju as u32,
+                    stamp: self.counter[ju],
+                });
             }
         }
     }
@@ -929,6 +956,8 @@ impl HardSpheres {
         self.pair_collision(i, j);
         self.check_finite(i)?;
         self.check_finite(j)?;
+        // (one joint scan of both neighbourhoods was tried and measured slower: the union
+        // holds more cells than it saves loads)
         self.predict(i);
         self.schedule(i);
         self.predict(j);

@@ -70,6 +70,22 @@ pub fn pair_time_fixed(r: Vec3, v: Vec3, sigma: f64) -> Option<f64> {
     Some(c / (-b + disc.sqrt()))
 }
 
+/// [`pair_time_fixed`] without branches: +infinity for no collision. Every pair costs a
+/// square root and a division, but the approach test (true for about half the pairs, at
+/// random) no longer mispredicts; measured faster in the neighbour scans.
+#[inline(always)]
+pub fn pair_time_or_never(r: Vec3, v: Vec3, sigma: f64) -> f64 {
+    let b = r.dot(v);
+    let c = r.length_squared() - sigma * sigma;
+    let disc = b * b - v.length_squared() * c;
+    let t = (c / (disc.max(0.0).sqrt() - b)).max(0.0);
+    if b < 0.0 && disc >= 0.0 {
+        t
+    } else {
+        f64::INFINITY
+    }
+}
+
 /// Smallest t >= 0 at which f(t) = c0 + c1 t + c2 t^2 crosses zero downwards (f' < 0), or
 /// None. A gap already closed (c0 <= 0, round-off) that is closing (f' < 0, or f' = 0 and
 /// f'' < 0) gives 0; one closed but opening gives the next downward crossing, if any.
@@ -227,6 +243,8 @@ mod tests {
             let v = Vec3::new(rnd(), rnd(), rnd());
             let a = pair_time(r.length_squared(), r.dot(v), v.length_squared(), 1.0, 0.0);
             let b = pair_time_fixed(r, v, 1.0);
+            let never = pair_time_or_never(r, v, 1.0);
+            assert_eq!(b.unwrap_or(f64::INFINITY), never, "{r} {v}");
             match (a, b) {
                 (Some(a), Some(b)) => assert!((a - b).abs() <= 1e-15 * (1.0 + a), "{a} {b}"),
                 (None, None) => {}
