@@ -92,7 +92,10 @@ pub struct Event {
     pub stamp: u32,
 }
 
-/// The two earliest events found by a scan.
+/// The two earliest events found by a scan. A second event whose time is -infinity is
+/// unknown (the first was promoted from second place and nothing is known beyond it):
+/// then only an event earlier than the first can be taken, and a later one is not the
+/// second (unscanned candidates may come before it).
 #[derive(Debug, Clone, Copy)]
 struct Top2 {
     first: Event,
@@ -100,15 +103,23 @@ struct Top2 {
 }
 
 impl Top2 {
+    /// Offers below this time can change the pair.
+    #[inline(always)]
+    fn cut(&self) -> f64 {
+        if self.second.time == f64::NEG_INFINITY {
+            self.first.time
+        } else {
+            self.second.time
+        }
+    }
+
     #[inline(always)]
     fn offer(&mut self, e: Event) {
-        if e.time < self.second.time {
-            if e.time < self.first.time {
-                self.second = self.first;
-                self.first = e;
-            } else {
-                self.second = e;
-            }
+        if e.time < self.first.time {
+            self.second = self.first;
+            self.first = e;
+        } else if e.time < self.second.time {
+            self.second = e;
         }
     }
 }
@@ -118,6 +129,12 @@ impl Event {
     pub const WALL: u32 = u32::MAX - 64;
     const NEVER: Event = Event {
         time: f64::INFINITY,
+        partner: Event::NONE,
+        stamp: 0,
+    };
+    /// a second place not known (see `Top2`)
+    const UNKNOWN: Event = Event {
+        time: f64::NEG_INFINITY,
         partner: Event::NONE,
         stamp: 0,
     };
@@ -688,7 +705,7 @@ impl HardSpheres {
                 .unwrap_or(f64::INFINITY)
             };
             let t = now + t;
-            if t < best.second.time {
+            if t < best.cut() {
                 best.offer(Event {
                     time: t,
                     partner: ju as u32,
@@ -724,7 +741,7 @@ impl HardSpheres {
                     phase,
                     direction,
                 } => {
-                    let limit = best.second.time.min(horizon) - now;
+                    let limit = best.cut().min(horizon) - now;
                     VibratingGap {
                         c0,
                         c1,
@@ -939,12 +956,14 @@ impl HardSpheres {
         self.advance(i, now);
         if self.counter[j] != ev.stamp {
             self.stats.recalculations += 1;
+            // the second place takes over when it is known, an event, and still valid
             let second = self.second[i];
-            let valid = second.partner >= Event::WALL
-                || self.counter[second.partner as usize] == second.stamp;
-            if valid && second.partner != Event::NONE {
+            let valid = second.partner != Event::NONE
+                && (second.partner >= Event::WALL
+                    || self.counter[second.partner as usize] == second.stamp);
+            if valid {
                 self.events[i] = second;
-                self.second[i] = Event::NEVER;
+                self.second[i] = Event::UNKNOWN;
             } else {
                 self.stats.full_recalculations += 1;
                 self.predict(i);

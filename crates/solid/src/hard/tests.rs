@@ -243,3 +243,51 @@ fn packing_reaches_0_60_without_overlap() {
     assert!(worst > -1e-9, "overlap {worst:e}");
     assert!(report.min_gap > -1e-9);
 }
+
+/// After a promotion the second place is unknown: a later offer must not claim it (the
+/// scans that could have found an earlier one did not run), an earlier one still wins.
+/// The bug this guards against let spheres pass through each other in a 10^5-sphere
+/// packing run.
+#[test]
+fn unknown_second_place_is_not_filled_by_a_partial_scan() {
+    let ev = |time: f64, partner: u32| Event {
+        time,
+        partner,
+        stamp: 0,
+    };
+    let mut top = Top2 {
+        first: ev(2.0, 1),
+        second: Event::UNKNOWN,
+    };
+    assert_eq!(top.cut(), 2.0);
+    top.offer(ev(3.0, 2));
+    assert_eq!(
+        top.second,
+        Event::UNKNOWN,
+        "a later event is not the second"
+    );
+    top.offer(ev(1.0, 3));
+    assert_eq!((top.first.partner, top.second.partner), (3, 1));
+    assert_eq!(top.cut(), 2.0);
+}
+
+/// Growth, rescaling and many partial scans: no pair ever overlaps (checked by cells and
+/// by brute force after each block of collisions).
+#[test]
+fn packing_runs_never_overlap() {
+    let n = 3000;
+    let a = 0.5;
+    let phi = 0.45;
+    let side = (n as f64 * 4.0 / 3.0 * std::f64::consts::PI * a * a * a / phi).cbrt();
+    let s = settings([0.0; 3], [side; 3], [true; 3], Vec3::ZERO);
+    let (x, report) =
+        lubachevsky_stillinger(&s, &[], &vec![a; n], &vec![1.0; n], 0.2, 1.0, 11).unwrap();
+    assert!(report.min_gap > -1e-9, "{report:?}");
+    let mut worst = f64::INFINITY;
+    for i in 0..n {
+        for j in i + 1..n {
+            worst = worst.min(s.domain.separation(x[i], x[j]).length() - 2.0 * a);
+        }
+    }
+    assert!(worst > -1e-9, "overlap {worst:e}");
+}
