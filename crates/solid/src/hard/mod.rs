@@ -272,6 +272,11 @@ pub struct HardSpheres {
 
 const NIL: u32 = u32::MAX;
 
+/// Systems at least this large are renumbered in cell order every
+/// `REORDER_COLLISIONS_PER_PARTICLE` N collisions.
+pub const REORDER_MIN_PARTICLES: usize = 16_384;
+pub const REORDER_COLLISIONS_PER_PARTICLE: u64 = 4;
+
 /// Consecutive events at one instant that count as inelastic collapse.
 const STALL_LIMIT: u32 = 1_000_000;
 
@@ -848,9 +853,77 @@ impl HardSpheres {
             if self.exit_time[i] <= self.events[i].time {
                 self.cross_cell(i)?;
             } else {
+                let before = self.stats.collisions;
                 self.pop_event(i)?;
+                let period = self.reorder_period();
+                if period > 0
+                    && self.stats.collisions != before
+                    && self.stats.collisions % period == 0
+                {
+                    self.reorder_by_cells();
+                }
             }
         }
+    }
+
+    /// Collisions between two renumberings of the particles in cell order (0: never). Small
+    /// systems stay in cache anyway; large ones lose locality as the fluid mixes (DynamO
+    /// never renumbers, which costs it at 10^6 particles).
+    pub fn reorder_period(&self) -> u64 {
+        if self.len() >= REORDER_MIN_PARTICLES {
+            REORDER_COLLISIONS_PER_PARTICLE * self.len() as u64
+        } else {
+            0
+        }
+    }
+
+    /// Renumbers the particles in cell order, so that neighbours lie close in memory. A
+    /// pure permutation of every per-particle array (events remapped): the trajectory is
+    /// unchanged.
+    pub fn reorder_by_cells(&mut self) {
+        let n = self.len();
+        let mut old_of_new: Vec<u32> = Vec::with_capacity(n);
+        for c in 0..self.head.len() {
+            let mut j = self.head[c];
+            while j != NIL {
+                old_of_new.push(j);
+                j = self.next[j as usize];
+            }
+        }
+        debug_assert_eq!(old_of_new.len(), n);
+        let mut new_of_old = vec![0u32; n];
+        for (k, &o) in old_of_new.iter().enumerate() {
+            new_of_old[o as usize] = k as u32;
+        }
+        fn permute<T: Copy>(v: &mut Vec<T>, order: &[u32]) {
+            if !v.is_empty() {
+                *v = order.iter().map(|&o| v[o as usize]).collect();
+            }
+        }
+        permute(&mut self.bodies, &old_of_new);
+        permute(&mut self.mass, &old_of_new);
+        permute(&mut self.omega, &old_of_new);
+        permute(&mut self.id, &old_of_new);
+        permute(&mut self.species, &old_of_new);
+        permute(&mut self.counter, &old_of_new);
+        permute(&mut self.last_collision, &old_of_new);
+        permute(&mut self.events, &old_of_new);
+        permute(&mut self.second, &old_of_new);
+        permute(&mut self.exit_time, &old_of_new);
+        permute(&mut self.exit_face, &old_of_new);
+        permute(&mut self.cell, &old_of_new);
+        for e in self.events.iter_mut().chain(self.second.iter_mut()) {
+            if e.partner < Event::WALL {
+                e.partner = new_of_old[e.partner as usize];
+            }
+        }
+        // cells hold consecutive runs now
+        self.head.fill(NIL);
+        for k in (0..n).rev() {
+            self.link(k, self.cell[k] as usize);
+        }
+        self.calendar
+            .set_all((0..n).map(|i| self.events[i].time.min(self.exit_time[i])));
     }
 
     #[inline(always)]
