@@ -858,7 +858,7 @@ impl HardSpheres {
                 let period = self.reorder_period();
                 if period > 0
                     && self.stats.collisions != before
-                    && self.stats.collisions % period == 0
+                    && self.stats.collisions.is_multiple_of(period)
                 {
                     self.reorder_by_cells();
                 }
