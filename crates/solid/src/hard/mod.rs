@@ -638,8 +638,8 @@ impl HardSpheres {
                 && c[k] as i64 + (range[k][1] as i64) < cells.n[k] as i64
         });
         let (nx, nxy) = (cells.n[0] as i64, (cells.n[0] * cells.n[1]) as i64);
-        if interior {
-            // no wrapping, no shift: the common case
+        if interior && self.len() < REORDER_MIN_PARTICLES {
+            // no wrapping, no shift: the common case; small systems live in cache
             for dz in range[2][0]..=range[2][1] {
                 for dy in range[1][0]..=range[1][1] {
                     let row = ci as i64 + dz as i64 * nxy + dy as i64 * nx;
@@ -647,6 +647,28 @@ impl HardSpheres {
                         self.scan_cell(i, (row + dx as i64) as usize, Vec3::ZERO, best);
                     }
                 }
+            }
+            return;
+        }
+        if interior {
+            // large systems: first touch every cell's first
+            // particle (a prefetch: the loads of the scan then overlap instead of queueing
+            // one cache miss after another; about one particle per cell at phi = 0.4)
+            let mut cellv = [0usize; 27];
+            let mut m = 0;
+            for dz in range[2][0]..=range[2][1] {
+                for dy in range[1][0]..=range[1][1] {
+                    let row = ci as i64 + dz as i64 * nxy + dy as i64 * nx;
+                    for dx in range[0][0]..=range[0][1] {
+                        let c = (row + dx as i64) as usize;
+                        prefetch(&self.bodies, self.head[c]);
+                        cellv[m] = c;
+                        m += 1;
+                    }
+                }
+            }
+            for &c in &cellv[..m] {
+                self.scan_cell(i, c, Vec3::ZERO, best);
             }
             return;
         }
@@ -722,6 +744,9 @@ impl HardSpheres {
 
     /// The earliest wall collision of i (at the current time) before `best` and `horizon`.
     fn scan_walls(&self, i: usize, best: &mut Top2, horizon: f64) {
+        if self.walls.is_empty() {
+            return;
+        }
         let mask = self.wall_mask[self.cell[i] as usize];
         if mask == 0 {
             return;
@@ -1428,6 +1453,23 @@ impl HardSpheres {
             .set_all((0..n).map(|i| self.events[i].time.min(self.exit_time[i])));
         Ok(())
     }
+}
+
+/// Asks the cache for `bodies[j]` (nothing for NIL or off x86-64).
+#[inline(always)]
+fn prefetch(bodies: &[Body], j: u32) {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(b) = bodies.get(j as usize) {
+        // SAFETY: a prefetch of a valid address has no architectural effect
+        unsafe {
+            std::arch::x86_64::_mm_prefetch(
+                (b as *const Body).cast::<i8>(),
+                std::arch::x86_64::_MM_HINT_T0,
+            )
+        };
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (bodies, j);
 }
 
 /// Neighbour cell coordinate `c + d` on axis k, with the periodic image shift; None off a
