@@ -276,3 +276,29 @@ fn bad_input_names_the_key() {
     let e = parse_case(&soft, &[]).unwrap_err();
     assert!(e.to_string().contains("hard-sphere"), "{e}");
 }
+
+#[test]
+fn rough_binary_mixture_conserves_energy_and_equipartitions_spin() {
+    // Perfectly rough elastic spheres (beta = +1) conserve translational plus rotational
+    // energy, and in equilibrium share it equally between the 3 + 3 degrees of freedom
+    // (equipartition; Huthmann & Zippelius 1997, Phys. Rev. E 56, R6275, at e = beta = 1).
+    // A bronze-glass mixture of two sizes checks unequal radii and masses on the way.
+    let s = run(
+        GAS,
+        &[
+            "particles.solid_fraction=0.2",
+            "run.collisions_per_particle=150",
+            "run.warmup_collisions_per_particle=0",
+            "contact.tangential_restitution=1.0",
+            "species=[{ name = \"glass\", density = 2500.0, diameter = 1e-3 }, { name = \"bronze\", density = 8900.0, diameter = 1.5e-3 }]",
+        ],
+        "rough",
+    );
+    let r = &s["results"];
+    let drift = f(&r["energy_drift"]).abs();
+    assert!(drift < 1e-10, "energy drift {drift}");
+    let ratio = f(&r["rotational_energy"]) / f(&r["kinetic_energy"]);
+    eprintln!("rough mixture: E_rot / E_trans = {ratio:.4}, drift {drift:e}");
+    // one snapshot of 2000 spheres: statistical scatter about 2 %; 5 % bound
+    assert!((ratio - 1.0).abs() < 0.05, "E_rot / E_trans = {ratio}");
+}
