@@ -267,10 +267,49 @@ pub struct HardSpheres {
     pub stats: HardSphereStats,
     /// events in a row that did not advance the time (inelastic-collapse guard)
     stalled: u32,
+    /// scratch of the neighbour scans
+    batch: Option<Box<Batch>>,
+    /// scans batch their candidates (dense systems: many candidates per scan)
+    batched: bool,
     gravity_on: bool,
 }
 
 const NIL: u32 = u32::MAX;
+
+/// Candidates whose contact times are computed together.
+const BATCH: usize = 32;
+/// Mean candidates per full scan from which scans are batched.
+const BATCH_FROM_CANDIDATES: f64 = 12.0;
+
+/// Relative positions and velocities of scan candidates, one array per component.
+#[derive(Debug, Clone)]
+struct Batch {
+    n: usize,
+    rx: [f64; BATCH],
+    ry: [f64; BATCH],
+    rz: [f64; BATCH],
+    vx: [f64; BATCH],
+    vy: [f64; BATCH],
+    vz: [f64; BATCH],
+    sigma: [f64; BATCH],
+    partner: [u32; BATCH],
+}
+
+impl Default for Batch {
+    fn default() -> Self {
+        Batch {
+            n: 0,
+            rx: [0.0; BATCH],
+            ry: [0.0; BATCH],
+            rz: [0.0; BATCH],
+            vx: [0.0; BATCH],
+            vy: [0.0; BATCH],
+            vz: [0.0; BATCH],
+            sigma: [0.0; BATCH],
+            partner: [0; BATCH],
+        }
+    }
+}
 
 /// Systems at least this large are renumbered in cell order every
 /// `REORDER_COLLISIONS_PER_PARTICLE` N collisions.
@@ -337,6 +376,8 @@ impl HardSpheres {
             growth_rate: 0.0,
             stats: HardSphereStats::default(),
             stalled: 0,
+            batch: Some(Box::default()),
+            batched: false,
             bodies,
             mass,
             id,
@@ -506,6 +547,9 @@ impl HardSpheres {
             }
         }
         self.wall_mask = mask;
+        // batching pays from about 12 candidates per 27-cell scan (measured: +11 % at
+        // phi = 0.4 with 21, -3 % at 0.1 with 5)
+        self.batched = 27.0 * self.len() as f64 / total as f64 >= BATCH_FROM_CANDIDATES;
         self.head = vec![NIL; total];
         for i in 0..self.len() {
             let x = self.bodies[i].x;
@@ -629,7 +673,25 @@ impl HardSpheres {
     /// The earliest collisions of i (at the current time) with the particles of the given
     /// neighbour cells, offered to `best`. Written as plain loops: this is the hot path.
     #[inline(always)]
-    fn scan_pairs(&self, i: usize, range: [[i32; 2]; 3], best: &mut Top2) {
+    fn scan_pairs(&self, i: usize, range: [[i32; 2]; 3], best: &mut Top2, batch: &mut Batch) {
+        if self.batched && self.growth_rate == 0.0 {
+            self.scan_pairs_into::<true>(i, range, best, batch);
+            if batch.n > 0 {
+                self.flush_batch(batch, best);
+            }
+        } else {
+            self.scan_pairs_into::<false>(i, range, best, batch);
+        }
+    }
+
+    #[inline(always)]
+    fn scan_pairs_into<const BATCHED: bool>(
+        &self,
+        i: usize,
+        range: [[i32; 2]; 3],
+        best: &mut Top2,
+        batch: &mut Batch,
+    ) {
         let cells = &self.cells;
         let ci = self.cell[i] as usize;
         let c = cells.coords(ci);
@@ -644,7 +706,13 @@ impl HardSpheres {
                 for dy in range[1][0]..=range[1][1] {
                     let row = ci as i64 + dz as i64 * nxy + dy as i64 * nx;
                     for dx in range[0][0]..=range[0][1] {
-                        self.scan_cell(i, (row + dx as i64) as usize, Vec3::ZERO, best);
+                        self.scan_cell::<BATCHED>(
+                            i,
+                            (row + dx as i64) as usize,
+                            Vec3::ZERO,
+                            best,
+                            batch,
+                        );
                     }
                 }
             }
@@ -668,7 +736,7 @@ impl HardSpheres {
                 }
             }
             for &c in &cellv[..m] {
-                self.scan_cell(i, c, Vec3::ZERO, best);
+                self.scan_cell::<BATCHED>(i, c, Vec3::ZERO, best, batch);
             }
             return;
         }
@@ -685,7 +753,7 @@ impl HardSpheres {
                         continue;
                     };
                     let cell = (z * cells.n[1] + y) * cells.n[0] + x;
-                    self.scan_cell(i, cell, Vec3::new(sx, sy, sz), best);
+                    self.scan_cell::<BATCHED>(i, cell, Vec3::new(sx, sy, sz), best, batch);
                 }
             }
         }
@@ -694,7 +762,17 @@ impl HardSpheres {
     /// The collisions of i (at the current time) with the particles of one cell, whose
     /// positions are seen shifted by `shift` (a periodic image).
     #[inline(always)]
-    fn scan_cell(&self, i: usize, cell: usize, shift: Vec3, best: &mut Top2) {
+    fn scan_cell<const BATCHED: bool>(
+        &self,
+        i: usize,
+        cell: usize,
+        shift: Vec3,
+        best: &mut Top2,
+        batch: &mut Batch,
+    ) {
+        if BATCHED {
+            return self.gather_cell(i, cell, shift, best, batch);
+        }
         let now = self.time;
         let bi = &self.bodies[i];
         let s = self.scale_at(now);
@@ -740,6 +818,84 @@ impl HardSpheres {
                 });
             }
         }
+    }
+
+    /// Spheres of fixed size: the cell's particles go into a batch of relative positions and
+    /// velocities whose contact times are computed in a loop the compiler vectorises
+    /// (square roots and divisions two or four at a time); same formulas, same order, same
+    /// bits as one at a time.
+    #[inline(always)]
+    fn gather_cell(&self, i: usize, cell: usize, shift: Vec3, best: &mut Top2, batch: &mut Batch) {
+        let now = self.time;
+        let bi = &self.bodies[i];
+        let s = self.scale_at(now);
+        let g = self.settings.gravity;
+        let xi = bi.x - shift;
+        let mut j = self.head[cell];
+        while j != NIL {
+            let ju = j as usize;
+            let bj = &self.bodies[ju];
+            j = self.next[ju];
+            if ju == i {
+                continue;
+            }
+            let dt = now - bj.t;
+            let (mut xj, mut vj) = (bj.x + dt * bj.v, bj.v);
+            if self.gravity_on {
+                xj += (0.5 * dt * dt) * g;
+                vj += dt * g;
+            }
+            let k = batch.n;
+            let r = xj - xi;
+            let v = vj - bi.v;
+            batch.rx[k] = r.x;
+            batch.ry[k] = r.y;
+            batch.rz[k] = r.z;
+            batch.vx[k] = v.x;
+            batch.vy[k] = v.y;
+            batch.vz[k] = v.z;
+            batch.sigma[k] = (bi.a + bj.a) * s;
+            batch.partner[k] = ju as u32;
+            batch.n += 1;
+            if batch.n == BATCH {
+                self.flush_batch(batch, best);
+            }
+        }
+    }
+
+    /// Contact times of a batch, offered to `best` in order.
+    #[inline(always)]
+    fn flush_batch(&self, batch: &mut Batch, best: &mut Top2) {
+        let n = batch.n;
+        let now = self.time;
+        let mut t = [0.0f64; BATCH];
+        let (rx, ry, rz) = (&batch.rx[..n], &batch.ry[..n], &batch.rz[..n]);
+        let (vx, vy, vz) = (&batch.vx[..n], &batch.vy[..n], &batch.vz[..n]);
+        let sigma = &batch.sigma[..n];
+        for k in 0..n {
+            let b = rx[k] * vx[k] + ry[k] * vy[k] + rz[k] * vz[k];
+            let c = (rx[k] * rx[k] + ry[k] * ry[k] + rz[k] * rz[k]) - sigma[k] * sigma[k];
+            let vv = vx[k] * vx[k] + vy[k] * vy[k] + vz[k] * vz[k];
+            let disc = b * b - vv * c;
+            let tt = (c / (disc.max(0.0).sqrt() - b)).max(0.0);
+            t[k] = if b < 0.0 && disc >= 0.0 {
+                tt
+            } else {
+                f64::INFINITY
+            };
+        }
+        for (k, &tk) in t[..n].iter().enumerate() {
+            let time = now + tk;
+            if time < best.cut() {
+                let ju = batch.partner[k] as usize;
+                best.offer(Event {
+                    time,
+                    partner: ju as u32,
+                    stamp: self.counter[ju],
+                });
+            }
+        }
+        batch.n = 0;
     }
 
     /// The earliest wall collision of i (at the current time) before `best` and `horizon`.
@@ -831,7 +987,9 @@ impl HardSpheres {
             first: Event::NEVER,
             second: Event::NEVER,
         };
-        self.scan_pairs(i, [[-1, 1]; 3], &mut best);
+        let mut batch = self.batch.take().unwrap_or_default();
+        self.scan_pairs(i, [[-1, 1]; 3], &mut best, &mut batch);
+        self.batch = Some(batch);
         let (exit, face) = self.cell_exit(i);
         self.scan_walls(i, &mut best, exit);
         self.events[i] = best.first;
@@ -1008,7 +1166,9 @@ impl HardSpheres {
             first: self.events[i],
             second: self.second[i],
         };
-        self.scan_pairs(i, range, &mut best);
+        let mut batch = self.batch.take().unwrap_or_default();
+        self.scan_pairs(i, range, &mut best, &mut batch);
+        self.batch = Some(batch);
         let (exit, f) = self.cell_exit(i);
         self.scan_walls(i, &mut best, exit);
         self.events[i] = best.first;
