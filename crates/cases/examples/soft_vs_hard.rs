@@ -11,32 +11,26 @@
 //!
 //! - Soft side: [`soft_sphere_gas`] (stiff linear springs, 0.2 % overlap at the mean approach
 //!   speed, 20 steps per contact, random insertion), in a one-thread rayon pool. It accepts
-//!   only p < 0.3; at p >= 0.3 the same procedure (a line-by-line copy of it in this file)
-//!   starts instead from the Lubachevsky-Stillinger packing the hard side starts from,
-//!   placed as a particle list (marked with a dagger).
+//!   only p < 0.3; at p >= 0.3 the same procedure ([`soft_sphere_gas_from`]) starts
+//!   instead from the Lubachevsky-Stillinger packing the hard side starts from, placed as a
+//!   particle list (marked with a dagger).
 //! - Hard side: examples/hard-sphere-gas.toml through [`parse_case`] and [`run_case`].
 //! - Wall times cover the stepping of warm-up and measurement, not the building of the start
 //!   state (random insertion, packing, neighbour lists, event calendar). Hard: the
 //!   summary's `timing.loop_s` (events, plus a series row every ten mean free times). Soft:
-//!   the wall time of the call less the time to build the same start state again (measured
-//!   separately), i.e. warm-up steps plus measured steps with their per-step kinetic-energy
-//!   and virial sampling.
+//!   `warmup_s + loop_s` of [`soft_sphere_gas`] (warm-up steps plus measured steps with their
+//!   per-step kinetic-energy and virial sampling).
 
 use granflow_cases::config::parse_case;
 use granflow_cases::hard_run;
 use granflow_cases::run::{Quiet, RunOptions, run_case};
-use granflow_cases::validation::scenario;
 use granflow_cases::validation::soft_gas::{
-    DENSITY, DIAMETER, OVERLAP, STEPS_PER_CONTACT, TEMPERATURE, WARMUP_COLLISIONS_PER_PARTICLE,
-    carnahan_starling, contact_value, enskog_collision_frequency, soft_sphere_gas,
+    DENSITY, DIAMETER, Start, TEMPERATURE, WARMUP_COLLISIONS_PER_PARTICLE, carnahan_starling,
+    contact_value, enskog_collision_frequency, soft_sphere_gas, soft_sphere_gas_from,
 };
 use granflow_core::{Error, Result, Vec3};
-use granflow_solid::{Dem, diagnostics};
-use rand::{Rng, SeedableRng};
-use rand_xoshiro::Xoshiro256PlusPlus;
 use serde_json::Value;
 use std::f64::consts::PI;
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -45,10 +39,9 @@ use std::time::Instant;
 const SOLID_FRACTIONS: [f64; 7] = [0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4];
 const SEED: u64 = 1;
 const HARD_CASE: &str = include_str!("../../../examples/hard-sphere-gas.toml");
-/// as in soft_gas.rs
-const BLOCKS: usize = 10;
 
 /// What the soft side measured and how long it took.
+#[derive(Clone)]
 struct Soft {
     z: f64,
     z_err: f64,
@@ -85,175 +78,6 @@ struct Hard {
     energy_drift: f64,
 }
 
-/// Where the soft gas starts.
-enum Start {
-    /// random insertion in the cube of `soft_sphere_gas`
-    Random,
-    /// these positions in the box [0, hi]^3
-    List(Vec<Vec3>, [f64; 3]),
-}
-
-/// The start state of `soft_gas::run_gas` (its case text, Maxwell velocities, initialize),
-/// with the placement `start`; returns the DEM and the contact time.
-fn prepare(phi: f64, n: usize, seed: u64, start: &Start) -> Result<(Dem, f64)> {
-    let d = DIAMETER;
-    let mass = DENSITY * PI / 6.0 * d.powi(3);
-    let side = (n as f64 * PI / 6.0 * d.powi(3) / phi).cbrt();
-    let approach = (PI * TEMPERATURE).sqrt();
-    let stiffness = 0.5 * mass * (approach / (OVERLAP * d)).powi(2);
-    let (hi, placement) = match start {
-        Start::Random => (
-            [side; 3],
-            format!("count = {n}\n[particles]\nplacement = \"random\"\n"),
-        ),
-        Start::List(x, hi) => {
-            let mut s = String::from("[particles]\nplacement = \"list\"\nlist = [\n");
-            for p in x {
-                writeln!(s, "  {{ position = [{:e}, {:e}, {:e}] }},", p.x, p.y, p.z).unwrap();
-            }
-            s.push_str("]\n");
-            (*hi, s)
-        }
-    };
-    let text = format!(
-        r#"
-[run]
-name = "soft-sphere-gas"
-seed = {seed}
-steps_per_contact = {STEPS_PER_CONTACT}
-impact_velocity = {approach}
-[output]
-vtk = false
-[domain]
-lo = [0.0, 0.0, 0.0]
-hi = [{}, {}, {}]
-periodic = [true, true, true]
-gravity = [0.0, 0.0, 0.0]
-[contact]
-stiffness = {stiffness}
-restitution = 1.0
-friction = 0.0
-[[species]]
-name = "glass"
-density = {DENSITY}
-diameter = {d}
-{placement}"#,
-        hi[0], hi[1], hi[2]
-    );
-    let s = scenario(&text, &[])?;
-    let contact_time = s.derived["contact_time"];
-    let mut dem = s.dem;
-    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x5eed_5eed_5eed_5eed);
-    let mut gauss = || {
-        let u: f64 = 1.0 - rng.random::<f64>();
-        let a: f64 = 2.0 * PI * rng.random::<f64>();
-        (-2.0 * u.ln()).sqrt() * a.cos()
-    };
-    for v in dem.particles.velocity.iter_mut() {
-        *v = Vec3::new(gauss(), gauss(), gauss());
-    }
-    let mean = dem.particles.velocity.iter().copied().sum::<Vec3>() / n as f64;
-    let sq: f64 = dem
-        .particles
-        .velocity
-        .iter()
-        .map(|v| (*v - mean).length_squared())
-        .sum();
-    let scale = (3.0 * n as f64 * TEMPERATURE / sq).sqrt();
-    for v in dem.particles.velocity.iter_mut() {
-        *v = (*v - mean) * scale;
-    }
-    dem.initialize()?;
-    Ok((dem, contact_time))
-}
-
-/// The warm-up and measurement of `soft_gas::run_gas`, copied, on a prepared start.
-fn soft_copy(phi: f64, n: usize, c: f64, seed: u64, start: &Start) -> Result<Soft> {
-    let clock = Instant::now();
-    let (mut dem, contact_time) = prepare(phi, n, seed, start)?;
-    let setup_s = clock.elapsed().as_secs_f64();
-    let mass = DENSITY * PI / 6.0 * DIAMETER.powi(3);
-    let clock = Instant::now();
-    let warm = (WARMUP_COLLISIONS_PER_PARTICLE * n as f64).ceil() as u64;
-    while dem.stats.collisions < warm {
-        dem.step()?;
-    }
-    let warmup_s = clock.elapsed().as_secs_f64();
-    let target = (c * n as f64).ceil() as u64;
-    let expected_time =
-        2.0 * target as f64 / (n as f64 * enskog_collision_frequency(phi, DIAMETER, TEMPERATURE));
-    let bin = ((expected_time / dem.settings.dt) as u64 / (20 * BLOCKS as u64)).max(1);
-    let mut bins: Vec<(u64, u64, f64, f64)> = Vec::new();
-    let mut current = (0u64, 0u64, 0.0, 0.0);
-    let c0 = dem.stats.collisions;
-    let mut max_overlap: f64 = 0.0;
-    let e_start = diagnostics::energies(&dem).total();
-    let clock = Instant::now();
-    while dem.stats.collisions - c0 < target {
-        let before = dem.stats.collisions;
-        dem.step()?;
-        current.0 += 1;
-        current.1 += dem.stats.collisions - before;
-        current.2 += diagnostics::kinetic_energy(&dem);
-        current.3 += diagnostics::pair_virial(&dem);
-        max_overlap = max_overlap.max(dem.stats.max_overlap_ratio);
-        if current.0 == bin {
-            bins.push(current);
-            current = (0, 0, 0.0, 0.0);
-        }
-    }
-    let measure_s = clock.elapsed().as_secs_f64();
-    let energy_drift = diagnostics::energies(&dem).total() / e_start - 1.0;
-    if current.0 > 0 {
-        bins.push(current);
-    }
-    let steps: u64 = bins.iter().map(|b| b.0).sum();
-    let dt = dem.settings.dt;
-    let momentum = diagnostics::linear_momentum(&dem) / dem.particles.total_mass();
-    let estimate = |b: &[(u64, u64, f64, f64)]| {
-        let st: u64 = b.iter().map(|x| x.0).sum();
-        let c: u64 = b.iter().map(|x| x.1).sum();
-        let ke = b.iter().map(|x| x.2).sum::<f64>() / st as f64;
-        let w = b.iter().map(|x| x.3).sum::<f64>() / st as f64;
-        let ke = ke - 0.5 * n as f64 * mass * momentum.length_squared();
-        let temperature = 2.0 * ke / (3.0 * n as f64 * mass);
-        (
-            1.0 + w / (2.0 * ke),
-            2.0 * c as f64 / (n as f64 * st as f64 * dt),
-            temperature,
-        )
-    };
-    let (z, freq, temperature) = estimate(&bins);
-    let (mut z_var, mut w_var) = (0.0, 0.0);
-    let blocks = BLOCKS.min(bins.len());
-    if blocks > 1 {
-        for k in 0..blocks {
-            let (zb, wb, _) =
-                estimate(&bins[k * bins.len() / blocks..(k + 1) * bins.len() / blocks]);
-            z_var += (zb - z).powi(2);
-            w_var += (wb - freq).powi(2);
-        }
-        let norm = (blocks * (blocks - 1)) as f64;
-        z_var /= norm;
-        w_var /= norm;
-    }
-    Ok(Soft {
-        z,
-        z_err: z_var.sqrt(),
-        freq,
-        freq_err: w_var.sqrt(),
-        temperature,
-        steps,
-        setup_s,
-        wall_s: warmup_s + measure_s,
-        measure_s,
-        contact_time,
-        max_overlap: 0.5 * max_overlap,
-        energy_drift,
-        from_packing: matches!(start, Start::List(..)),
-    })
-}
-
 /// The hard-sphere case of this comparison.
 fn hard_case(phi: f64, n: usize, c: f64) -> Result<granflow_cases::Case> {
     let w = WARMUP_COLLISIONS_PER_PARTICLE;
@@ -267,45 +91,35 @@ fn hard_case(phi: f64, n: usize, c: f64) -> Result<granflow_cases::Case> {
     parse_case(HARD_CASE, &overrides)
 }
 
-/// The soft side: the library where it accepts `phi`, else its copy from the hard packing.
+/// The soft side: random insertion where it reaches `phi`, else the hard side's packing.
 fn soft(phi: f64, n: usize, c: f64, notes: &mut Vec<String>) -> Result<Soft> {
-    let clock = Instant::now();
-    match soft_sphere_gas(phi, n, c, SEED) {
-        Ok(g) => {
-            let call_s = clock.elapsed().as_secs_f64();
-            // the same start state again, to take its building out of the call's time
-            let clock = Instant::now();
-            let (dem, contact_time) = prepare(phi, n, SEED, &Start::Random)?;
-            let setup_s = clock.elapsed().as_secs_f64();
-            drop(dem);
-            Ok(Soft {
-                z: g.compressibility,
-                z_err: g.compressibility_stderr,
-                freq: g.collision_frequency,
-                freq_err: g.collision_frequency_stderr,
-                temperature: g.temperature,
-                steps: g.steps,
-                setup_s,
-                wall_s: call_s - setup_s,
-                measure_s: g.loop_s,
-                contact_time,
-                max_overlap: g.max_overlap,
-                energy_drift: g.energy_drift,
-                from_packing: false,
-            })
-        }
-        Err(e) => {
-            notes.push(format!(
-                "p = {phi}: soft_sphere_gas refuses it ({e}); the soft row (marked †) is the same \
-                 procedure copied in this example, started from the hard side's \
-                 Lubachevsky-Stillinger packing (seed {SEED}) placed as a particle list"
-            ));
-            let hs = hard_run::build(&hard_case(phi, n, c)?, None)?.hs;
-            let x: Vec<Vec3> = (0..hs.len()).map(|i| hs.state_at(i, hs.time).0).collect();
-            let hi = hs.settings.domain.hi.to_array();
-            soft_copy(phi, n, c, SEED, &Start::List(x, hi))
-        }
-    }
+    let g = if phi < 0.3 {
+        soft_sphere_gas(phi, n, c, SEED)?
+    } else {
+        notes.push(format!(
+            "p = {phi}: random insertion cannot reach it; the soft row (marked †) starts from \
+             the hard side's Lubachevsky-Stillinger packing (seed {SEED}) placed as a particle list"
+        ));
+        let hs = hard_run::build(&hard_case(phi, n, c)?, None)?.hs;
+        let x: Vec<Vec3> = (0..hs.len()).map(|i| hs.state_at(i, hs.time).0).collect();
+        let hi = hs.settings.domain.hi.to_array();
+        soft_sphere_gas_from(&Start::List(x, hi), phi, c, SEED)?
+    };
+    Ok(Soft {
+        z: g.compressibility,
+        z_err: g.compressibility_stderr,
+        freq: g.collision_frequency,
+        freq_err: g.collision_frequency_stderr,
+        temperature: g.temperature,
+        steps: g.steps,
+        setup_s: g.setup_s,
+        wall_s: g.warmup_s + g.loop_s,
+        measure_s: g.loop_s,
+        contact_time: g.contact_time,
+        max_overlap: g.max_overlap,
+        energy_drift: g.energy_drift,
+        from_packing: phi >= 0.3,
+    })
 }
 
 fn num(v: &Value, path: &[&str]) -> Result<f64> {
@@ -382,29 +196,32 @@ fn main() -> Result<()> {
         );
         rows.push((phi, s, h));
     }
-    // optional: the copied procedure against the library at p = 0.2, from random insertion
-    // (must agree exactly) and from the hard packing (must agree within the errors)
+    // optional: at p = 0.2 the random start against the packing start (must agree within
+    // the errors: the packing is a fair equilibrium start after the warm-up)
     if std::env::var_os("SOFT_VS_HARD_CHECK").is_some() {
         let phi = 0.2;
-        let (lib, same, packed) = pool.install(|| -> Result<(Soft, Soft, Soft)> {
+        let (lib, packed) = pool.install(|| -> Result<(Soft, Soft)> {
             let lib = soft(phi, n, c, &mut notes)?;
-            let same = soft_copy(phi, n, c, SEED, &Start::Random)?;
             let hs = hard_run::build(&hard_case(phi, n, c)?, None)?.hs;
             let x: Vec<Vec3> = (0..hs.len()).map(|i| hs.state_at(i, hs.time).0).collect();
-            let packed = soft_copy(
+            let g = soft_sphere_gas_from(
+                &Start::List(x, hs.settings.domain.hi.to_array()),
                 phi,
-                n,
                 c,
                 SEED,
-                &Start::List(x, hs.settings.domain.hi.to_array()),
             )?;
-            Ok((lib, same, packed))
+            let packed = Soft {
+                z: g.compressibility,
+                z_err: g.compressibility_stderr,
+                freq: g.collision_frequency,
+                freq_err: g.collision_frequency_stderr,
+                temperature: g.temperature,
+                wall_s: g.warmup_s + g.loop_s,
+                ..lib.clone()
+            };
+            Ok((lib, packed))
         })?;
-        for (name, g) in [
-            ("soft_sphere_gas", &lib),
-            ("copy, random start", &same),
-            ("copy, packing start", &packed),
-        ] {
+        for (name, g) in [("random start", &lib), ("packing start", &packed)] {
             notes.push(format!(
                 "check p = {phi}, {name}: Z = {:.5} ± {:.5}, freq*sigma/sqrt(T) = {:.5} ± {:.5}, stepping {:.2} s",
                 g.z,

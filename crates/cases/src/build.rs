@@ -129,6 +129,52 @@ fn contact_times(
     }
 }
 
+/// The walls of a case: every non-periodic face of `domain` unless opened
+/// (`domain.walls.FACE.wall = false`), then the extra `[[plane]]`s. `g` (m/s^2) turns a
+/// vibration's Gamma into an amplitude; `mu_default` is the friction of walls that name none.
+pub(crate) fn walls(case: &Case, domain: &Domain, g: f64, mu_default: f64) -> Vec<PlaneWall> {
+    let mu_wall_default = mu_default;
+    let mut walls = Vec::new();
+    for face in Face::ALL {
+        if domain.periodic[face.axis()] {
+            continue;
+        }
+        let cfg = case
+            .domain
+            .walls
+            .get(face.name())
+            .cloned()
+            .unwrap_or_default();
+        if cfg.wall == Some(false) {
+            continue;
+        }
+        let normal = face.inward_normal();
+        let mut point = domain.lo;
+        if !face.is_lo() {
+            point = domain.hi;
+        }
+        walls.push(PlaneWall {
+            name: face.name().to_string(),
+            point,
+            normal,
+            motion: wall_motion(&cfg.motion, normal, g),
+            friction: cfg.friction.unwrap_or(mu_wall_default),
+        });
+    }
+    for (i, p) in case.plane.iter().enumerate() {
+        let normal = v3(p.normal).normalize();
+        walls.push(PlaneWall {
+            name: p.name.clone().unwrap_or_else(|| format!("plane{i}")),
+            point: v3(p.point),
+            normal,
+            motion: wall_motion(&p.motion, normal, g),
+            friction: p.friction.unwrap_or(mu_wall_default),
+        });
+    }
+
+    walls
+}
+
 pub(crate) fn wall_motion(m: &Motion, normal: Vec3, g: f64) -> WallMotion {
     match m.kind.as_str() {
         "sinusoidal" => {
@@ -178,44 +224,7 @@ pub fn build(case: &Case, case_dir: &Path) -> Result<Scenario> {
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(case.run.seed);
     let mut notes = Vec::new();
 
-    // Walls: every non-periodic face unless opened, plus extra planes.
-    let mut walls = Vec::new();
-    for face in Face::ALL {
-        if domain.periodic[face.axis()] {
-            continue;
-        }
-        let cfg = case
-            .domain
-            .walls
-            .get(face.name())
-            .cloned()
-            .unwrap_or_default();
-        if cfg.wall == Some(false) {
-            continue;
-        }
-        let normal = face.inward_normal();
-        let mut point = domain.lo;
-        if !face.is_lo() {
-            point = domain.hi;
-        }
-        walls.push(PlaneWall {
-            name: face.name().to_string(),
-            point,
-            normal,
-            motion: wall_motion(&cfg.motion, normal, g),
-            friction: cfg.friction.unwrap_or(mu_wall_default),
-        });
-    }
-    for (i, p) in case.plane.iter().enumerate() {
-        let normal = v3(p.normal).normalize();
-        walls.push(PlaneWall {
-            name: p.name.clone().unwrap_or_else(|| format!("plane{i}")),
-            point: v3(p.point),
-            normal,
-            motion: wall_motion(&p.motion, normal, g),
-            friction: p.friction.unwrap_or(mu_wall_default),
-        });
-    }
+    let walls = walls(case, &domain, g, mu_wall_default);
 
     // Particles.
     let mut species = case.species.clone();

@@ -779,41 +779,7 @@ impl Case {
             non_negative("contact.wall_friction", mu)?;
         }
 
-        for (i, s) in self.species.iter().enumerate() {
-            let key = |f: &str| format!("species[{i}].{f}");
-            positive(&key("density"), s.density)?;
-            match (s.diameter, s.diameter_range) {
-                (Some(d), None) => positive(&key("diameter"), d)?,
-                (None, Some([a, b])) => {
-                    positive(&key("diameter_range"), a)?;
-                    if !(b >= a && b.is_finite()) {
-                        return Err(Error::input(
-                            key("diameter_range"),
-                            format!("[{a}, {b}]"),
-                            "needs min <= max",
-                        ));
-                    }
-                }
-                (Some(_), Some(_)) => {
-                    return Err(Error::input(
-                        key("diameter"),
-                        s.diameter.unwrap(),
-                        "give diameter or diameter_range, not both",
-                    ));
-                }
-                (None, None) if self.particles.from_lammps_data.is_none() => {
-                    return Err(Error::input(
-                        key("diameter"),
-                        "(missing)",
-                        "each species needs a diameter or a diameter_range",
-                    ));
-                }
-                (None, None) => {}
-            }
-            if !s.charge.is_finite() {
-                return Err(Error::input(key("charge"), s.charge, "must be finite"));
-            }
-        }
+        self.check_species()?;
         let p = &self.particles;
         non_negative("particles.jitter", p.jitter)?;
         non_negative("particles.velocity_spread", p.velocity_spread)?;
@@ -863,6 +829,47 @@ impl Case {
 }
 
 impl Case {
+    /// Each species: a positive density and exactly one of diameter or diameter_range
+    /// (neither only when a LAMMPS data file gives the sizes), a finite charge.
+    pub(crate) fn check_species(&self) -> Result<()> {
+        for (i, s) in self.species.iter().enumerate() {
+            let key = |f: &str| format!("species[{i}].{f}");
+            positive(&key("density"), s.density)?;
+            match (s.diameter, s.diameter_range) {
+                (Some(d), None) => positive(&key("diameter"), d)?,
+                (None, Some([a, b])) => {
+                    positive(&key("diameter_range"), a)?;
+                    if !(b >= a && b.is_finite()) {
+                        return Err(Error::input(
+                            key("diameter_range"),
+                            format!("[{a}, {b}]"),
+                            "needs min <= max",
+                        ));
+                    }
+                }
+                (Some(_), Some(_)) => {
+                    return Err(Error::input(
+                        key("diameter"),
+                        s.diameter.unwrap(),
+                        "give diameter or diameter_range, not both",
+                    ));
+                }
+                (None, None) if self.particles.from_lammps_data.is_none() => {
+                    return Err(Error::input(
+                        key("diameter"),
+                        "(missing)",
+                        "each species needs a diameter or a diameter_range",
+                    ));
+                }
+                (None, None) => {}
+            }
+            if !s.charge.is_finite() {
+                return Err(Error::input(key("charge"), s.charge, "must be finite"));
+            }
+        }
+        Ok(())
+    }
+
     /// Keys that only the hard-sphere engine reads are refused in a soft-sphere case.
     fn validate_soft_only(&self) -> Result<()> {
         let mut given: Vec<&str> = Vec::new();

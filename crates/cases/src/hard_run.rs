@@ -25,14 +25,13 @@
 //! omega = 4 n sigma^2 g(sigma) sqrt(pi T), and Haff's (1983) cooling time
 //! t0 = 6 / ((1 - e^2) omega) of T(t) = T0 / (1 + t / t0)^2.
 
-use crate::build::{diameter_range, wall_motion};
+use crate::build::diameter_range;
 use crate::checkpoint::{self, Header};
 use crate::config::{Case, check_restitution, non_negative, positive};
 use crate::output::vtk::{ParticleFrame, Pvd, write_particles_vtu};
 use crate::run::{Ending, Observer, Outcome, Progress, RunOptions, Status, finish, io_err};
 use crate::validation::soft_gas::{carnahan_starling, contact_value, enskog_collision_frequency};
-use granflow_core::{Domain, Error, Face, Result, Vec3};
-use granflow_solid::PlaneWall;
+use granflow_core::{Domain, Error, Result, Vec3};
 use granflow_solid::hard::packing::{lubachevsky_stillinger, maxwell_velocities, random_start};
 use granflow_solid::hard::{
     Body, Collapse, CollisionLaw, HardSphereSettings, HardSpheres, Reached, Restitution,
@@ -177,6 +176,22 @@ pub fn validate(case: &Case) -> Result<()> {
             }
         }
     }
+    if case.particles.from_lammps_data.is_some() {
+        return Err(Error::input(
+            "particles.from_lammps_data",
+            "(given)",
+            "the hard-sphere engine places by packing, random or list",
+        ));
+    }
+    for (i, pl) in case.plane.iter().enumerate() {
+        if let Some(mu) = pl.friction {
+            return Err(Error::input(
+                format!("plane[{i}].friction"),
+                mu,
+                "hard spheres take contact.wall_tangential_restitution instead of friction",
+            ));
+        }
+    }
     for (name, face) in &case.domain.walls {
         if let Some(mu) = face.friction {
             return Err(Error::input(
@@ -194,30 +209,7 @@ pub fn validate(case: &Case) -> Result<()> {
             "a hard-sphere case needs at least one [[species]]",
         ));
     }
-    for (i, s) in case.species.iter().enumerate() {
-        let key = |f: &str| format!("species[{i}].{f}");
-        positive(&key("density"), s.density)?;
-        match (s.diameter, s.diameter_range) {
-            (Some(d), None) => positive(&key("diameter"), d)?,
-            (None, Some([a, b])) => {
-                positive(&key("diameter_range"), a)?;
-                if !(b >= a && b.is_finite()) {
-                    return Err(Error::input(
-                        key("diameter_range"),
-                        format!("[{a}, {b}]"),
-                        "needs min <= max",
-                    ));
-                }
-            }
-            _ => {
-                return Err(Error::input(
-                    key("diameter"),
-                    format!("{:?}", s.diameter),
-                    "give exactly one of diameter or diameter_range",
-                ));
-            }
-        }
-    }
+    case.check_species()?;
     let p = &case.particles;
     if let Some(n) = p.count
         && n == 0
@@ -470,46 +462,12 @@ pub fn build(case: &Case, restart: Option<&[Vec<f64>]>) -> Result<HardScenario> 
         collapse,
         cell_spacing_factor: case.solid.cell_spacing_factor,
     };
-    // walls: every non-periodic face unless opened, plus extra planes
     let g_norm = if g.length() > 0.0 {
         g.length()
     } else {
         granflow_core::STANDARD_GRAVITY
     };
-    let mut walls = Vec::new();
-    for face in Face::ALL {
-        if domain.periodic[face.axis()] {
-            continue;
-        }
-        let cfg = case
-            .domain
-            .walls
-            .get(face.name())
-            .cloned()
-            .unwrap_or_default();
-        if cfg.wall == Some(false) {
-            continue;
-        }
-        let normal = face.inward_normal();
-        let point = if face.is_lo() { domain.lo } else { domain.hi };
-        walls.push(PlaneWall {
-            name: face.name().into(),
-            point,
-            normal,
-            motion: wall_motion(&cfg.motion, normal, g_norm),
-            friction: 0.0,
-        });
-    }
-    for (i, pl) in case.plane.iter().enumerate() {
-        let normal = Vec3::from(pl.normal).normalize();
-        walls.push(PlaneWall {
-            name: pl.name.clone().unwrap_or_else(|| format!("plane{i}")),
-            point: Vec3::from(pl.point),
-            normal,
-            motion: wall_motion(&pl.motion, normal, g_norm),
-            friction: 0.0,
-        });
-    }
+    let walls = crate::build::walls(case, &domain, g_norm, 0.0);
     let temperature = p.temperature.unwrap_or(1.0);
     let radius: Vec<f64> = diameter.iter().map(|d| 0.5 * d).collect();
     let place = placement(case);

@@ -79,6 +79,19 @@ pub struct SoftGas {
     pub max_overlap: f64,
     /// relative change of the total (kinetic + elastic) energy over the measurement
     pub energy_drift: f64,
+    /// wall time of building the start state (placement, velocities, lists), s
+    pub setup_s: f64,
+    /// wall time of the warm-up steps, s
+    pub warmup_s: f64,
+}
+
+/// Where the gas starts.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Start {
+    /// random insertion in the cube that holds the solid fraction (dilute gases, p < 0.3)
+    Random,
+    /// these positions (m) in the periodic box [0, hi]^3, e.g. a hard-sphere packing
+    List(Vec<Vec3>, [f64; 3]),
 }
 
 /// Carnahan-Starling compressibility factor Z(p) of hard spheres at solid fraction p
@@ -138,10 +151,40 @@ pub fn soft_sphere_gas_with(
             particles,
             collisions_per_particle,
             seed,
-            overlap,
-            steps_per_contact,
+            (overlap, steps_per_contact),
+            &Start::Random,
         )
     };
+    in_pool(run)
+}
+
+/// [`soft_sphere_gas`] from the given start (a list of positions reaches any solid fraction
+/// a packing does).
+pub fn soft_sphere_gas_from(
+    start: &Start,
+    solid_fraction: f64,
+    collisions_per_particle: f64,
+    seed: u64,
+) -> Result<SoftGas> {
+    let particles = match start {
+        Start::Random => {
+            return soft_sphere_gas(solid_fraction, 2000, collisions_per_particle, seed);
+        }
+        Start::List(x, _) => x.len(),
+    };
+    in_pool(|| {
+        run_gas(
+            solid_fraction,
+            particles,
+            collisions_per_particle,
+            seed,
+            (OVERLAP, STEPS_PER_CONTACT),
+            start,
+        )
+    })
+}
+
+fn in_pool(run: impl FnOnce() -> Result<SoftGas> + Send) -> Result<SoftGas> {
     if rayon::current_thread_index().is_some() {
         return run();
     }
@@ -156,10 +199,11 @@ fn run_gas(
     particles: usize,
     collisions_per_particle: f64,
     seed: u64,
-    overlap: f64,
-    steps_per_contact: f64,
+    (overlap, steps_per_contact): (f64, f64),
+    start: &Start,
 ) -> Result<SoftGas> {
-    if !(solid_fraction > 0.0 && solid_fraction < 0.3) {
+    let clock = Instant::now();
+    if *start == Start::Random && !(solid_fraction > 0.0 && solid_fraction < 0.3) {
         return Err(Error::input(
             "solid_fraction",
             solid_fraction,
@@ -174,6 +218,23 @@ fn run_gas(
     let approach = (PI * TEMPERATURE).sqrt();
     // largest overlap delta = v sqrt(m_eff / k) = overlap d at v = approach, m_eff = m/2
     let stiffness = 0.5 * mass * (approach / (overlap * d)).powi(2);
+    let (hi, placement) = match start {
+        Start::Random => (
+            [side; 3],
+            format!("count = {n}\n[particles]\nplacement = \"random\"\n"),
+        ),
+        Start::List(x, hi) => {
+            let mut s = String::from("[particles]\nplacement = \"list\"\nlist = [\n");
+            for p in x {
+                s.push_str(&format!(
+                    "  {{ position = [{:e}, {:e}, {:e}] }},\n",
+                    p.x, p.y, p.z
+                ));
+            }
+            s.push_str("]\n");
+            (*hi, s)
+        }
+    };
     let text = format!(
         r#"
 [run]
@@ -185,7 +246,7 @@ impact_velocity = {approach}
 vtk = false
 [domain]
 lo = [0.0, 0.0, 0.0]
-hi = [{side}, {side}, {side}]
+hi = [{}, {}, {}]
 periodic = [true, true, true]
 gravity = [0.0, 0.0, 0.0]
 [contact]
@@ -196,10 +257,8 @@ friction = 0.0
 name = "glass"
 density = {DENSITY}
 diameter = {d}
-count = {n}
-[particles]
-placement = "random"
-"#
+{placement}"#,
+        hi[0], hi[1], hi[2]
     );
     let mut s = scenario(&text, &[])?;
     let contact_time = s.derived["contact_time"];
@@ -226,12 +285,15 @@ placement = "random"
         *v = (*v - mean) * scale;
     }
     dem.initialize()?;
+    let setup_s = clock.elapsed().as_secs_f64();
 
     // warm-up: the random insertion relaxes to the equilibrium structure
+    let clock = Instant::now();
     let warm = (WARMUP_COLLISIONS_PER_PARTICLE * n as f64).ceil() as u64;
     while dem.stats.collisions < warm {
         dem.step()?;
     }
+    let warmup_s = clock.elapsed().as_secs_f64();
 
     // measurement, binned by steps for the block errors
     let target = (collisions_per_particle * n as f64).ceil() as u64;
@@ -316,5 +378,7 @@ placement = "random"
         collision_frequency_stderr: w_var.sqrt(),
         max_overlap: 0.5 * max_overlap,
         energy_drift,
+        setup_s,
+        warmup_s,
     })
 }

@@ -777,7 +777,6 @@ impl HardSpheres {
         let bi = &self.bodies[i];
         let s = self.scale_at(now);
         let grow = self.growth_rate;
-        let g = self.settings.gravity;
         // i's position seen from this image of the cell
         let xi = bi.x - shift;
         let mut j = self.head[cell];
@@ -788,12 +787,7 @@ impl HardSpheres {
             if ju == i {
                 continue;
             }
-            let dt = now - bj.t;
-            let (mut xj, mut vj) = (bj.x + dt * bj.v, bj.v);
-            if self.gravity_on {
-                xj += (0.5 * dt * dt) * g;
-                vj += dt * g;
-            }
+            let (xj, vj) = self.state_at(ju, now);
             let r = xj - xi;
             let v = vj - bi.v;
             let a = bi.a + bj.a;
@@ -829,7 +823,6 @@ impl HardSpheres {
         let now = self.time;
         let bi = &self.bodies[i];
         let s = self.scale_at(now);
-        let g = self.settings.gravity;
         let xi = bi.x - shift;
         let mut j = self.head[cell];
         while j != NIL {
@@ -839,12 +832,7 @@ impl HardSpheres {
             if ju == i {
                 continue;
             }
-            let dt = now - bj.t;
-            let (mut xj, mut vj) = (bj.x + dt * bj.v, bj.v);
-            if self.gravity_on {
-                xj += (0.5 * dt * dt) * g;
-                vj += dt * g;
-            }
+            let (xj, vj) = self.state_at(ju, now);
             let k = batch.n;
             let r = xj - xi;
             let v = vj - bi.v;
