@@ -641,10 +641,11 @@ impl HardSpheres {
         Ok(())
     }
 
-    /// Calls `f(j, shift)` for every particle j in the cells around i's cell within the
-    /// offsets `range` per axis; `shift` is the periodic image offset to add to j's position.
+    /// Calls `f(cell, shift)` for every cell around i's cell within the offsets `range` per
+    /// axis (wrapped on periodic axes, clipped on the others); `shift` is the periodic image
+    /// offset to add to the positions in that cell.
     #[inline(always)]
-    fn for_neighbours(&self, i: usize, range: [[i32; 2]; 3], mut f: impl FnMut(usize, Vec3)) {
+    fn for_cells(&self, i: usize, range: [[i32; 2]; 3], mut f: impl FnMut(usize, Vec3)) {
         let cells = &self.cells;
         let c = cells.coords(self.cell[i] as usize);
         for dz in range[2][0]..=range[2][1] {
@@ -659,15 +660,22 @@ impl HardSpheres {
                     let Some((x, sx)) = wrap_axis(cells, 0, c[0], dx) else {
                         continue;
                     };
-                    let shift = Vec3::new(sx, sy, sz);
-                    let mut j = self.head[(z * cells.n[1] + y) * cells.n[0] + x];
-                    while j != NIL {
-                        f(j as usize, shift);
-                        j = self.next[j as usize];
-                    }
+                    f((z * cells.n[1] + y) * cells.n[0] + x, Vec3::new(sx, sy, sz));
                 }
             }
         }
+    }
+
+    /// Calls `f(j, shift)` for every particle j in the cells of [`HardSpheres::for_cells`].
+    #[inline(always)]
+    fn for_neighbours(&self, i: usize, range: [[i32; 2]; 3], mut f: impl FnMut(usize, Vec3)) {
+        self.for_cells(i, range, |cell, shift| {
+            let mut j = self.head[cell];
+            while j != NIL {
+                f(j as usize, shift);
+                j = self.next[j as usize];
+            }
+        });
     }
 
     /// The earliest collisions of i (at the current time) with the particles of the given
@@ -740,23 +748,9 @@ impl HardSpheres {
             }
             return;
         }
-        for dz in range[2][0]..=range[2][1] {
-            let Some((z, sz)) = wrap_axis(cells, 2, c[2], dz) else {
-                continue;
-            };
-            for dy in range[1][0]..=range[1][1] {
-                let Some((y, sy)) = wrap_axis(cells, 1, c[1], dy) else {
-                    continue;
-                };
-                for dx in range[0][0]..=range[0][1] {
-                    let Some((x, sx)) = wrap_axis(cells, 0, c[0], dx) else {
-                        continue;
-                    };
-                    let cell = (z * cells.n[1] + y) * cells.n[0] + x;
-                    self.scan_cell::<BATCHED>(i, cell, Vec3::new(sx, sy, sz), best, batch);
-                }
-            }
-        }
+        self.for_cells(i, range, |cell, shift| {
+            self.scan_cell::<BATCHED>(i, cell, shift, best, batch)
+        });
     }
 
     /// The collisions of i (at the current time) with the particles of one cell, whose
