@@ -619,16 +619,9 @@ pub fn build(case: &Case, restart: Option<&[Vec<f64>]>) -> Result<HardScenario> 
 /// temperature, mean removed) and the standard normal law; with the 1 % critical value
 /// 1.628 / sqrt(n) for n samples (Massey 1951).
 pub fn velocity_ks(hs: &HardSpheres) -> (f64, f64) {
-    let t = hs.granular_temperature();
-    let total: f64 = hs.mass.iter().sum();
-    let u = hs.momentum() / total;
-    let mut x: Vec<f64> = (0..hs.len())
-        .flat_map(|i| {
-            let v =
-                (hs.state_at(i, hs.time).1 - u) * (hs.mass[i] / (total / hs.len() as f64)).sqrt();
-            v.to_array()
-        })
-        .map(|c| c / t.sqrt())
+    let mut x: Vec<f64> = reduced_velocities(hs)
+        .into_iter()
+        .flat_map(|v| v.to_array())
         .collect();
     x.sort_by(f64::total_cmp);
     let n = x.len() as f64;
@@ -641,6 +634,66 @@ pub fn velocity_ks(hs: &HardSpheres) -> (f64, f64) {
         })
         .fold(0.0, f64::max);
     (d, 1.628 / n.sqrt())
+}
+
+/// Peculiar velocities in units of sqrt(T), each scaled by sqrt(m / <m>) so that a mixture
+/// in equilibrium shares one standard normal law per component.
+fn reduced_velocities(hs: &HardSpheres) -> Vec<Vec3> {
+    let t = hs.granular_temperature();
+    let total: f64 = hs.mass.iter().sum();
+    let u = hs.momentum() / total;
+    let mean_mass = total / hs.len() as f64;
+    (0..hs.len())
+        .map(|i| (hs.state_at(i, hs.time).1 - u) * ((hs.mass[i] / mean_mass).sqrt() / t.sqrt()))
+        .collect()
+}
+
+/// Writes velocity_distribution.csv: histograms (bins of 0.1 sqrt(T)) of the velocity
+/// components c and of the speed s, both in units of sqrt(T) with the mass scaling of
+/// [`velocity_ks`], beside the Maxwell-Boltzmann densities exp(-c^2/2)/sqrt(2 pi) and
+/// sqrt(2/pi) s^2 exp(-s^2/2).
+fn write_velocity_distribution(hs: &HardSpheres, path: &Path) -> std::io::Result<()> {
+    const BINS: usize = 50;
+    const WIDTH: f64 = 0.1;
+    let v = reduced_velocities(hs);
+    let (mut comp, mut speed) = ([0u64; 2 * BINS], [0u64; BINS]);
+    for w in &v {
+        for c in w.to_array() {
+            let k = ((c / WIDTH).floor() + BINS as f64) as i64;
+            if (0..2 * BINS as i64).contains(&k) {
+                comp[k as usize] += 1;
+            }
+        }
+        let k = (w.length() / WIDTH) as usize;
+        if k < BINS {
+            speed[k] += 1;
+        }
+    }
+    let n = v.len().max(1) as f64;
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
+    writeln!(
+        f,
+        "c,component_density,maxwell_component_density,speed_density,maxwell_speed_density"
+    )?;
+    for (k, &count) in comp.iter().enumerate() {
+        let c = (k as f64 - BINS as f64 + 0.5) * WIDTH;
+        let gauss = (-0.5 * c * c).exp() / (2.0 * PI).sqrt();
+        let (sd, ms) = if c > 0.0 {
+            let j = k - BINS;
+            (
+                format!("{:.6e}", speed[j] as f64 / (n * WIDTH)),
+                format!("{:.6e}", (2.0 / PI).sqrt() * c * c * (-0.5 * c * c).exp()),
+            )
+        } else {
+            (String::new(), String::new())
+        };
+        writeln!(
+            f,
+            "{c:.3},{:.6e},{gauss:.6e},{sd},{ms}",
+            comp[k] as f64 / (3.0 * n * WIDTH)
+        )?;
+    }
+    f.flush()
 }
 
 /// Standard normal CDF by the complementary error function (Numerical Recipes' erfc
@@ -1012,6 +1065,8 @@ pub fn run_hard_case(
     );
     r.insert("measured_time".into(), json!(hs.time - s.window_start));
     let (ks, ks_critical) = velocity_ks(&hs);
+    let vd_path = opts.out.join("velocity_distribution.csv");
+    write_velocity_distribution(&hs, &vd_path).map_err(io_err(&vd_path))?;
     r.insert("velocity_ks_statistic".into(), json!(ks));
     r.insert("velocity_ks_critical_1pct".into(), json!(ks_critical));
     if hs.settings.law.is_elastic()

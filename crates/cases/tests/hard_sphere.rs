@@ -95,6 +95,18 @@ fn energy_is_conserved_and_velocities_relax_to_maxwell_boltzmann() {
     );
     eprintln!("Kolmogorov-Smirnov D = {d:.5}, 1 % critical value {critical:.5}");
     assert!(d < critical, "velocities are not Maxwellian: D = {d}");
+    // the histogram beside the Maxwell-Boltzmann densities: 100 component bins that
+    // integrate to 1 (bins of 0.1 sqrt(T) over +-5 sqrt(T))
+    let dir = std::env::temp_dir().join(format!("granflow-hs-energy-{}", std::process::id()));
+    let csv = std::fs::read_to_string(dir.join("velocity_distribution.csv")).unwrap();
+    let rows: Vec<Vec<f64>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').take(3).map(|x| x.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 100);
+    let mass: f64 = rows.iter().map(|r| r[1] * 0.1).sum();
+    assert!((mass - 1.0).abs() < 1e-3, "{mass}");
 }
 
 #[test]
