@@ -690,7 +690,7 @@ fn write_velocity_distribution(hs: &HardSpheres, path: &Path) -> std::io::Result
         writeln!(
             f,
             "{c:.3},{:.6e},{gauss:.6e},{sd},{ms}",
-            comp[k] as f64 / (3.0 * n * WIDTH)
+            count as f64 / (3.0 * n * WIDTH)
         )?;
     }
     f.flush()
