@@ -733,6 +733,8 @@ struct HardDriver {
     energy0: f64,
     events0: u64,
     collisions0: u64,
+    /// time of the last row of series.csv, s
+    last_row: f64,
 }
 
 fn series_row(w: &mut dyn Write, hs: &HardSpheres, pressure_ok: bool) -> std::io::Result<()> {
@@ -985,6 +987,7 @@ pub fn run_hard_case(
                 if t >= next_row {
                     series_row(&mut series, &hs, pressure_ok).map_err(io_err(&series_path))?;
                     state.rows += 1;
+                    state.last_row = t;
                 }
                 if t >= next_vtk {
                     vtk_frame(&hs, &opts.out, state.frames, &mut state.pvd)?;
@@ -1022,8 +1025,12 @@ pub fn run_hard_case(
     }
     observer.finish();
     if status != Status::Unstable {
-        series_row(&mut series, &hs, pressure_ok).map_err(io_err(&series_path))?;
-        if case.output.vtk {
+        // the end state, unless a row or a frame was written at this very time
+        if hs.time > state.last_row || state.rows == 0 {
+            series_row(&mut series, &hs, pressure_ok).map_err(io_err(&series_path))?;
+            state.last_row = hs.time;
+        }
+        if case.output.vtk && state.pvd.last().is_none_or(|(t, _)| hs.time > *t) {
             vtk_frame(&hs, &opts.out, state.frames, &mut state.pvd)?;
         }
         last_checkpoint = Some(write_checkpoint(
