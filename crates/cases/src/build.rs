@@ -2,7 +2,7 @@
 //! lattice, at random without overlap, from a LAMMPS data file, or queued for pouring; and
 //! the derived quantities printed at start and stored in summary.json.
 
-use crate::config::{Case, Motion, Species};
+use crate::config::{Case, Motion, ParticlesConfig, Species};
 use crate::lammps;
 use granflow_core::{Domain, Error, Face, Result, VACUUM_PERMITTIVITY, Vec3};
 use granflow_solid::contact::damping_ratio_for_restitution;
@@ -175,6 +175,22 @@ pub(crate) fn walls(case: &Case, domain: &Domain, g: f64, mu_default: f64) -> Ve
     walls
 }
 
+/// `particles.velocity` plus a uniform random part in +- `particles.velocity_spread` per
+/// component, m/s.
+pub(crate) fn draw_velocity(pc: &ParticlesConfig, rng: &mut Xoshiro256PlusPlus) -> Vec3 {
+    let s = pc.velocity_spread;
+    let base = v3(pc.velocity);
+    if s > 0.0 {
+        base + Vec3::new(
+            rng.random_range(-s..=s),
+            rng.random_range(-s..=s),
+            rng.random_range(-s..=s),
+        )
+    } else {
+        base
+    }
+}
+
 pub(crate) fn wall_motion(m: &Motion, normal: Vec3, g: f64) -> WallMotion {
     match m.kind.as_str() {
         "sinusoidal" => {
@@ -242,20 +258,6 @@ pub fn build(case: &Case, case_dir: &Path) -> Result<Scenario> {
         .clone()
         .map(|r| (v3(r.lo), v3(r.hi)))
         .unwrap_or((domain.lo, domain.hi));
-    let base_velocity = v3(pc.velocity);
-    let draw_velocity = |rng: &mut Xoshiro256PlusPlus| {
-        if pc.velocity_spread > 0.0 {
-            let s = pc.velocity_spread;
-            base_velocity
-                + Vec3::new(
-                    rng.random_range(-s..=s),
-                    rng.random_range(-s..=s),
-                    rng.random_range(-s..=s),
-                )
-        } else {
-            base_velocity
-        }
-    };
     let require_species = || -> Result<()> {
         if case.species.is_empty() {
             Err(Error::input(
@@ -394,7 +396,7 @@ pub fn build(case: &Case, case_dir: &Path) -> Result<Scenario> {
                             );
                         }
                         let sp = &species[p.species as usize];
-                        let v = draw_velocity(&mut rng);
+                        let v = draw_velocity(pc, &mut rng);
                         particles.push(
                             n as u64 + 1,
                             x,
@@ -423,7 +425,7 @@ pub fn build(case: &Case, case_dir: &Path) -> Result<Scenario> {
                     }
                     for (n, (p, x)) in queue.iter().zip(placed).enumerate() {
                         let sp = &species[p.species as usize];
-                        let v = draw_velocity(&mut rng);
+                        let v = draw_velocity(pc, &mut rng);
                         particles.push(
                             n as u64 + 1,
                             x,

@@ -472,7 +472,7 @@ pub fn build(case: &Case, restart: Option<&[Vec<f64>]>) -> Result<HardScenario> 
     let radius: Vec<f64> = diameter.iter().map(|d| 0.5 * d).collect();
     let place = placement(case);
     let positions: Vec<Vec3> = if let Some(arrays) = restart {
-        // positions come from the checkpoint; any valid placeholder will do here
+        // the checkpoint's positions (restore then sets the whole state)
         let b = arrays.get(1).map_or(&[][..], |v| &v[..]);
         if b.len() != 8 * total {
             return Err(Error::input(
@@ -529,19 +529,8 @@ pub fn build(case: &Case, restart: Option<&[Vec<f64>]>) -> Result<HardScenario> 
     } else if p.temperature.is_some() {
         maxwell_velocities(&mass, temperature, &mut rng)
     } else {
-        let s = p.velocity_spread;
         (0..total)
-            .map(|_| {
-                let mut v = Vec3::from(p.velocity);
-                if s > 0.0 {
-                    v += Vec3::new(
-                        rng.random_range(-s..=s),
-                        rng.random_range(-s..=s),
-                        rng.random_range(-s..=s),
-                    );
-                }
-                v
-            })
+            .map(|_| crate::build::draw_velocity(p, &mut rng))
             .collect()
     };
     let bodies: Vec<Body> = (0..total)

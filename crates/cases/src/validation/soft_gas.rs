@@ -20,7 +20,8 @@
 use crate::validation::scenario;
 use granflow_core::{Error, Result, Vec3};
 use granflow_solid::diagnostics;
-use rand::{Rng, SeedableRng};
+use granflow_solid::hard::packing::maxwell_velocities;
+use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
 use std::f64::consts::PI;
 use std::time::Instant;
@@ -263,27 +264,9 @@ diameter = {d}
     let mut s = scenario(&text, &[])?;
     let contact_time = s.derived["contact_time"];
     let dem = &mut s.dem;
-    // Maxwell velocities (Box-Muller), zero total momentum, kT/m exactly TEMPERATURE
+    // Maxwell velocities, zero total momentum, kT/m exactly TEMPERATURE
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x5eed_5eed_5eed_5eed);
-    let mut gauss = || {
-        let u: f64 = 1.0 - rng.random::<f64>();
-        let a: f64 = 2.0 * PI * rng.random::<f64>();
-        (-2.0 * u.ln()).sqrt() * a.cos()
-    };
-    for v in dem.particles.velocity.iter_mut() {
-        *v = Vec3::new(gauss(), gauss(), gauss());
-    }
-    let mean = dem.particles.velocity.iter().copied().sum::<Vec3>() / n as f64;
-    let sq: f64 = dem
-        .particles
-        .velocity
-        .iter()
-        .map(|v| (*v - mean).length_squared())
-        .sum();
-    let scale = (3.0 * n as f64 * TEMPERATURE / sq).sqrt();
-    for v in dem.particles.velocity.iter_mut() {
-        *v = (*v - mean) * scale;
-    }
+    dem.particles.velocity = maxwell_velocities(&dem.particles.mass, TEMPERATURE, &mut rng);
     dem.initialize()?;
     let setup_s = clock.elapsed().as_secs_f64();
 

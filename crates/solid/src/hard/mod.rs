@@ -6,15 +6,17 @@
 //! Stillinger 2005, J. Comput. Phys. 202, 737, for the single event per particle):
 //! - **Delayed states**: each particle keeps its position and velocity at its own last
 //!   update time; only the particles an event involves are advanced to it.
-//! - **One event per particle**: its earliest pair or wall collision found when it was last
-//!   predicted, with the partner's collision counter at that moment, plus the time it leaves
-//!   its cell. An event whose partner has collided since (counter changed) is stale: popping
-//!   it triggers a fresh prediction (lazy invalidation). Every pair's collision time was
-//!   computed by whichever of the two was predicted last, so none is missed.
+//! - **Two events per particle**: its earliest and second-earliest pair or wall collisions
+//!   found when it was last predicted, each with the partner's collision counter at that
+//!   moment, plus the time it leaves its cell. An event whose partner has collided since
+//!   (counter changed) is stale: popping it hands over to the second if that is known and
+//!   valid, else triggers a fresh prediction (lazy invalidation). Every pair's collision time
+//!   was computed by whichever of the two was predicted last, so none is missed.
 //! - **Calendar**: a tournament tree over the particles' earliest times ([`calendar`]),
 //!   O(log N) per update.
-//! - **Linked cells** at least one largest diameter wide (and, like DynamO, no narrower than
-//!   the mean spacing (V/N)^(1/3)): a prediction scans the 27 cells around the particle; a
+//! - **Linked cells** at least one largest diameter and `cell_spacing_factor` mean spacings
+//!   (V/N)^(1/3) wide (DynamO uses one spacing; 0.6 measured best here): a prediction scans
+//!   the 27 cells around the particle; a
 //!   cell crossing scans only the 9 cells that come into reach. Periodic images come from a
 //!   shift per neighbour cell, never from a floating-point remainder.
 //! - **Collisions** ([`collide`]): normal restitution (constant or viscoelastic), optional
@@ -39,7 +41,7 @@ pub mod predict;
 use crate::walls::{PlaneWall, WallMotion};
 use calendar::Calendar;
 pub use collide::{CollisionLaw, Q_SPHERE, Restitution};
-use granflow_core::{Domain, Error, Result, Vec3};
+use granflow_core::{Domain, Error, Face, Result, Vec3};
 use predict::{VibratingGap, closing_root, pair_time, pair_time_or_never};
 
 /// How repeated collisions in a dense dissipative cluster are kept finite.
@@ -295,6 +297,18 @@ struct Batch {
     partner: [u32; BATCH],
 }
 
+impl Batch {
+    #[inline(always)]
+    fn push(&mut self, r: Vec3, v: Vec3, sigma: f64, partner: u32) {
+        let k = self.n;
+        (self.rx[k], self.ry[k], self.rz[k]) = (r.x, r.y, r.z);
+        (self.vx[k], self.vy[k], self.vz[k]) = (v.x, v.y, v.z);
+        self.sigma[k] = sigma;
+        self.partner[k] = partner;
+        self.n += 1;
+    }
+}
+
 impl Default for Batch {
     fn default() -> Self {
         Batch {
@@ -448,8 +462,7 @@ impl HardSpheres {
         for i in 0..self.len() {
             self.predict(i);
         }
-        self.calendar
-            .set_all((0..self.len()).map(|i| self.events[i].time.min(self.exit_time[i])));
+        self.schedule_all();
         Ok(())
     }
 
@@ -754,7 +767,10 @@ impl HardSpheres {
     }
 
     /// The collisions of i (at the current time) with the particles of one cell, whose
-    /// positions are seen shifted by `shift` (a periodic image).
+    /// positions are seen shifted by `shift` (a periodic image). `BATCHED` (spheres of fixed
+    /// size only): the candidates go into `batch`, whose contact times one loop computes
+    /// that the compiler vectorises (square roots and divisions two at a time); same
+    /// formula, same order, same bits as one at a time.
     #[inline(always)]
     fn scan_cell<const BATCHED: bool>(
         &self,
@@ -764,9 +780,6 @@ impl HardSpheres {
         best: &mut Top2,
         batch: &mut Batch,
     ) {
-        if BATCHED {
-            return self.gather_cell(i, cell, shift, best, batch);
-        }
         let now = self.time;
         let bi = &self.bodies[i];
         let s = self.scale_at(now);
@@ -776,15 +789,20 @@ impl HardSpheres {
         let mut j = self.head[cell];
         while j != NIL {
             let ju = j as usize;
-            let bj = &self.bodies[ju];
             j = self.next[ju];
             if ju == i {
                 continue;
             }
             let (xj, vj) = self.state_at(ju, now);
-            let r = xj - xi;
-            let v = vj - bi.v;
-            let a = bi.a + bj.a;
+            let (r, v) = (xj - xi, vj - bi.v);
+            let a = bi.a + self.bodies[ju].a;
+            if BATCHED {
+                batch.push(r, v, a * s, ju as u32);
+                if batch.n == BATCH {
+                    self.flush_batch(batch, best);
+                }
+                continue;
+            }
             let t = if grow == 0.0 {
                 pair_time_or_never(r, v, a * s)
             } else {
@@ -797,51 +815,19 @@ impl HardSpheres {
                 )
                 .unwrap_or(f64::INFINITY)
             };
-            let t = now + t;
-            if t < best.cut() {
-                best.offer(Event {
-                    time: t,
-                    partner: ju as u32,
-                    stamp: self.counter[ju],
-                });
-            }
+            self.offer_pair(best, now + t, ju);
         }
     }
 
-    /// Spheres of fixed size: the cell's particles go into a batch of relative positions and
-    /// velocities whose contact times are computed in a loop the compiler vectorises
-    /// (square roots and divisions two or four at a time); same formulas, same order, same
-    /// bits as one at a time.
+    /// Offers the collision of i with `j` at `time` when it can matter.
     #[inline(always)]
-    fn gather_cell(&self, i: usize, cell: usize, shift: Vec3, best: &mut Top2, batch: &mut Batch) {
-        let now = self.time;
-        let bi = &self.bodies[i];
-        let s = self.scale_at(now);
-        let xi = bi.x - shift;
-        let mut j = self.head[cell];
-        while j != NIL {
-            let ju = j as usize;
-            let bj = &self.bodies[ju];
-            j = self.next[ju];
-            if ju == i {
-                continue;
-            }
-            let (xj, vj) = self.state_at(ju, now);
-            let k = batch.n;
-            let r = xj - xi;
-            let v = vj - bi.v;
-            batch.rx[k] = r.x;
-            batch.ry[k] = r.y;
-            batch.rz[k] = r.z;
-            batch.vx[k] = v.x;
-            batch.vy[k] = v.y;
-            batch.vz[k] = v.z;
-            batch.sigma[k] = (bi.a + bj.a) * s;
-            batch.partner[k] = ju as u32;
-            batch.n += 1;
-            if batch.n == BATCH {
-                self.flush_batch(batch, best);
-            }
+    fn offer_pair(&self, best: &mut Top2, time: f64, j: usize) {
+        if time < best.cut() {
+            best.offer(Event {
+                time,
+                partner: j as u32,
+                stamp: self.counter[j],
+            });
         }
     }
 
@@ -855,27 +841,12 @@ impl HardSpheres {
         let (vx, vy, vz) = (&batch.vx[..n], &batch.vy[..n], &batch.vz[..n]);
         let sigma = &batch.sigma[..n];
         for k in 0..n {
-            let b = rx[k] * vx[k] + ry[k] * vy[k] + rz[k] * vz[k];
-            let c = (rx[k] * rx[k] + ry[k] * ry[k] + rz[k] * rz[k]) - sigma[k] * sigma[k];
-            let vv = vx[k] * vx[k] + vy[k] * vy[k] + vz[k] * vz[k];
-            let disc = b * b - vv * c;
-            let tt = (c / (disc.max(0.0).sqrt() - b)).max(0.0);
-            t[k] = if b < 0.0 && disc >= 0.0 {
-                tt
-            } else {
-                f64::INFINITY
-            };
+            let r = Vec3::new(rx[k], ry[k], rz[k]);
+            let v = Vec3::new(vx[k], vy[k], vz[k]);
+            t[k] = pair_time_or_never(r, v, sigma[k]);
         }
         for (k, &tk) in t[..n].iter().enumerate() {
-            let time = now + tk;
-            if time < best.cut() {
-                let ju = batch.partner[k] as usize;
-                best.offer(Event {
-                    time,
-                    partner: ju as u32,
-                    stamp: self.counter[ju],
-                });
-            }
+            self.offer_pair(best, now + tk, batch.partner[k] as usize);
         }
         batch.n = 0;
     }
@@ -965,12 +936,18 @@ impl HardSpheres {
 
     /// A full prediction for i (at the current time): every neighbour, wall and cell face.
     fn predict(&mut self, i: usize) {
-        let mut best = Top2 {
+        let none = Top2 {
             first: Event::NEVER,
             second: Event::NEVER,
         };
+        self.predict_from(i, [[-1, 1]; 3], none);
+    }
+
+    /// Offers the pairs of the cells in `range`, then the walls near i's cell, to `best` and
+    /// stores the two earliest with i's next cell exit.
+    fn predict_from(&mut self, i: usize, range: [[i32; 2]; 3], mut best: Top2) {
         let mut batch = self.batch.take().unwrap_or_default();
-        self.scan_pairs(i, [[-1, 1]; 3], &mut best, &mut batch);
+        self.scan_pairs(i, range, &mut best, &mut batch);
         self.batch = Some(batch);
         let (exit, face) = self.cell_exit(i);
         self.scan_walls(i, &mut best, exit);
@@ -980,10 +957,22 @@ impl HardSpheres {
         self.exit_face[i] = face;
     }
 
+    /// The time the calendar holds for i: its first event or its cell exit.
+    #[inline(always)]
+    fn next_time(&self, i: usize) -> f64 {
+        self.events[i].time.min(self.exit_time[i])
+    }
+
     #[inline(always)]
     fn schedule(&mut self, i: usize) {
-        self.calendar
-            .set(i, self.events[i].time.min(self.exit_time[i]));
+        self.calendar.set(i, self.next_time(i));
+    }
+
+    /// Puts every particle's time into a new calendar.
+    fn schedule_all(&mut self) {
+        let mut calendar = Calendar::new(self.len());
+        calendar.set_all((0..self.len()).map(|i| self.next_time(i)));
+        self.calendar = calendar;
     }
 
     /// The time of the next event (+infinity when none is scheduled).
@@ -1087,8 +1076,7 @@ impl HardSpheres {
         for k in (0..n).rev() {
             self.link(k, self.cell[k] as usize);
         }
-        self.calendar
-            .set_all((0..n).map(|i| self.events[i].time.min(self.exit_time[i])));
+        self.schedule_all();
     }
 
     #[inline(always)]
@@ -1144,25 +1132,17 @@ impl HardSpheres {
         let mut range = [[-1, 1]; 3];
         let o = if up { 1 } else { -1 };
         range[k] = [o, o];
-        let mut best = Top2 {
+        let known = Top2 {
             first: self.events[i],
             second: self.second[i],
         };
-        let mut batch = self.batch.take().unwrap_or_default();
-        self.scan_pairs(i, range, &mut best, &mut batch);
-        self.batch = Some(batch);
-        let (exit, f) = self.cell_exit(i);
-        self.scan_walls(i, &mut best, exit);
-        self.events[i] = best.first;
-        self.second[i] = best.second;
-        self.exit_time[i] = exit;
-        self.exit_face[i] = f;
+        self.predict_from(i, range, known);
         self.schedule(i);
         Ok(())
     }
 
     fn escape_error(&self, i: usize, axis: usize, up: bool) -> Error {
-        let face = ["xlo", "xhi", "ylo", "yhi", "zlo", "zhi"][2 * axis + up as usize];
+        let face = Face::ALL[2 * axis + up as usize].name();
         Error::unstable(
             "particle escaped",
             format!(
@@ -1258,17 +1238,7 @@ impl HardSpheres {
     fn pair_collision(&mut self, i: usize, j: usize) {
         let now = self.time;
         let (bi, bj) = (self.bodies[i], self.bodies[j]);
-        let mut r = bi.x - bj.x;
-        for k in 0..3 {
-            if self.cells.periodic[k] {
-                let l = self.cells.length[k];
-                if r[k] > 0.5 * l {
-                    r[k] -= l;
-                } else if r[k] < -0.5 * l {
-                    r[k] += l;
-                }
-            }
-        }
+        let r = self.settings.domain.separation(bi.x, bj.x);
         let dist = r.length();
         let n = r / dist;
         let (mi, mj) = (self.mass[i], self.mass[j]);
@@ -1395,17 +1365,20 @@ impl HardSpheres {
     /// gravity and walls, with zero total momentum).
     pub fn compressibility(&self) -> f64 {
         let dt = self.time - self.stats.window_start;
-        let ke_mean =
-            (self.stats.ke_integral + self.stats.ke * (self.time - self.stats.ke_time)) / dt;
-        1.0 + self.stats.window_virial / (2.0 * ke_mean * dt)
+        1.0 + self.stats.window_virial / (2.0 * self.mean_kinetic_energy() * dt)
+    }
+
+    /// Time average of the translational kinetic energy over the window, J.
+    fn mean_kinetic_energy(&self) -> f64 {
+        let s = &self.stats;
+        (s.ke_integral + s.ke * (self.time - s.ke_time)) / (self.time - s.window_start)
     }
 
     /// Pressure over the window, Pa: P = (2 <E_kin> + sum r.dp / t) / (3 V).
     pub fn pressure(&self) -> f64 {
         let dt = self.time - self.stats.window_start;
-        let ke_mean =
-            (self.stats.ke_integral + self.stats.ke * (self.time - self.stats.ke_time)) / dt;
-        (2.0 * ke_mean + self.stats.window_virial / dt) / (3.0 * self.settings.domain.volume())
+        (2.0 * self.mean_kinetic_energy() + self.stats.window_virial / dt)
+            / (3.0 * self.settings.domain.volume())
     }
 
     /// Solid fraction of the spheres now in the domain volume.
@@ -1590,9 +1563,7 @@ impl HardSpheres {
         if self.mass.len() != n || self.next.len() != n {
             return Err(bad("particle count"));
         }
-        self.calendar = Calendar::new(n);
-        self.calendar
-            .set_all((0..n).map(|i| self.events[i].time.min(self.exit_time[i])));
+        self.schedule_all();
         Ok(())
     }
 }

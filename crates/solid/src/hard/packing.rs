@@ -168,8 +168,8 @@ pub fn set_temperature(v: &mut [Vec3], mass: &[f64], temperature: f64) {
 
 /// Grows random points into spheres of the given final radii (m) until they fill
 /// `solid_fraction` of the box (between `walls`, held at rest, elastic), at growth rate
-/// `kappa` (see the module notes) and
-/// temperature `temperature` (m^2/s^2). The radii must fill exactly that fraction at scale 1.
+/// `kappa` (see the module notes) and temperature `temperature` (m^2/s^2). The radii must
+/// fill exactly that fraction at scale 1.
 /// Returns the final positions (no overlaps) and the report.
 pub fn lubachevsky_stillinger(
     settings: &HardSphereSettings,
@@ -242,13 +242,13 @@ pub fn lubachevsky_stillinger(
         let goal = hs.stats.collisions + n as u64;
         let reached = hs.run(t_end, goal)?;
         hs.sync_all();
+        if reached == super::Reached::Time {
+            break;
+        }
         let mut vel: Vec<Vec3> = hs.bodies.iter().map(|b| b.v).collect();
         set_temperature(&mut vel, mass, temperature);
         for (b, v) in hs.bodies.iter_mut().zip(vel) {
             b.v = v;
-        }
-        if reached == super::Reached::Time {
-            break;
         }
         hs.initialize(d_final)?;
     }

@@ -34,8 +34,10 @@ pub fn pair_time(rr: f64, rv: f64, vv: f64, sigma: f64, sigma_rate: f64) -> Opti
             return Some(0.0);
         }
         if a < 0.0 {
+            // overlapping by round-off and parting slower than they grow: they close again
+            // when the growth catches up (no real root: they never part, nothing to do)
             let disc = b * b - a * c;
-            return Some((b + disc.sqrt()) / -a);
+            return (disc >= 0.0).then(|| (b + disc.sqrt()) / -a);
         }
         return None;
     }
@@ -51,28 +53,9 @@ pub fn pair_time(rr: f64, rv: f64, vv: f64, sigma: f64, sigma_rate: f64) -> Opti
 }
 
 /// [`pair_time`] for spheres of fixed size, from the separation `r` and relative velocity
-/// `v` (j minus i): the approach test r.v < 0 comes first, so most pairs cost one dot
-/// product.
-#[inline(always)]
-pub fn pair_time_fixed(r: Vec3, v: Vec3, sigma: f64) -> Option<f64> {
-    let b = r.dot(v);
-    if b >= 0.0 {
-        return None;
-    }
-    let c = r.length_squared() - sigma * sigma;
-    if c <= 0.0 {
-        return Some(0.0);
-    }
-    let disc = b * b - v.length_squared() * c;
-    if disc < 0.0 {
-        return None;
-    }
-    Some(c / (-b + disc.sqrt()))
-}
-
-/// [`pair_time_fixed`] without branches: +infinity for no collision. Every pair costs a
-/// square root and a division, but the approach test (true for about half the pairs, at
-/// random) no longer mispredicts; measured faster in the neighbour scans.
+/// `v` (j minus i), without branches: +infinity for no collision. Every pair costs a square
+/// root and a division, but the approach test (true for about half the pairs, at random)
+/// no longer mispredicts; measured faster in the neighbour scans.
 #[inline(always)]
 pub fn pair_time_or_never(r: Vec3, v: Vec3, sigma: f64) -> f64 {
     let b = r.dot(v);
@@ -242,9 +225,8 @@ mod tests {
             let r = Vec3::new(rnd(), rnd(), rnd());
             let v = Vec3::new(rnd(), rnd(), rnd());
             let a = pair_time(r.length_squared(), r.dot(v), v.length_squared(), 1.0, 0.0);
-            let b = pair_time_fixed(r, v, 1.0);
             let never = pair_time_or_never(r, v, 1.0);
-            assert_eq!(b.unwrap_or(f64::INFINITY), never, "{r} {v}");
+            let b = (never < f64::INFINITY).then_some(never);
             match (a, b) {
                 (Some(a), Some(b)) => assert!((a - b).abs() <= 1e-15 * (1.0 + a), "{a} {b}"),
                 (None, None) => {}
@@ -259,6 +241,9 @@ mod tests {
         // at rest 2 apart, sigma = 1 growing at 0.5 per unit time: contact at t = 2
         let t = pair_time(4.0, 0.0, 0.0, 1.0, 0.5).unwrap();
         assert!((t - 2.0).abs() < 1e-14, "{t}");
+        // overlapping by round-off, parting, but the growth never lets them part (no real
+        // root): no event, and no NaN time
+        assert_eq!(pair_time(0.81, 1.05, 0.25, 1.0, 1.0), None);
     }
 
     #[test]
