@@ -120,10 +120,10 @@ fn unit_conversion_gives_the_same_si_answer_at_two_resolutions_and_two_tau() {
 }
 
 #[test]
-#[ignore = "known defect: anti-bounce-back at both ends gives u_max 7-8 % high, independent of resolution (see docs/validation.md)"]
 fn pressure_outflow_faces_drive_poiseuille_flow() {
-    // anti-bounce-back at both ends: p = 0.16 Pa at x = 0 and 0 at x = 2 m over walls 1 m
-    // apart give G = 0.08 Pa/m and u_max = 0.1 m/s (the parabola of the test above), within 2 %.
+    // pressure faces at both ends: p = 0.16 Pa at x = 0 and 0 at x = 2 m over walls 1 m
+    // apart give G = 0.08 Pa/m and u_max = 0.1 m/s (the parabola of the test above), within
+    // 0.5 % (measured 0.01 %; anti-bounce-back, the rule before, gave 7-8 % too much).
     // The lattice gas is compressible: the drop must be small against rho c_s^2, here
     // 0.16 Pa against 100 Pa at Mach 0.01 (at the default Mach 0.05 it is 4 Pa, and the
     // density falls by 4 % along the channel)
@@ -145,7 +145,37 @@ fn pressure_outflow_faces_drive_poiseuille_flow() {
     let u = s["results"]["max_velocity"].as_f64().unwrap();
     let exact = 0.1 * (1.0 - 1.0 / 256.0);
     assert!(
-        (u - exact).abs() < 0.02 * exact,
+        (u - exact).abs() < 0.005 * exact,
+        "u_max {u} m/s against {exact}"
+    );
+}
+
+#[test]
+fn pressure_faces_hold_the_parabola_at_re_100() {
+    // the same channel at Re = u_max H / nu = 100 (nu = 0.01 m^2/s, tau = 0.53 on 64 x 32
+    // cells): unidirectional flow solves the Navier-Stokes equations, so u_max = G H^2 / (8
+    // rho nu) = 1 m/s still; within 1 % (measured -0.17 %); the face rule must stay stable
+    // this close to tau = 1/2
+    let s = run(
+        CHANNEL,
+        &[
+            "domain.hi=[2.0,1.0,0.01]",
+            "domain.periodic=[false,false,false]",
+            "grid.cells=[64,32]",
+            "fluid.pressure_gradient=[0.0,0.0,0.0]",
+            "fluid.collision=\"trt\"",
+            "fluid.viscosity=0.01",
+            "fluid.reference_velocity=1.0",
+            "fluid.boundary.xlo={kind=\"outflow\",pressure=0.16}",
+            "fluid.boundary.xhi={kind=\"outflow\",pressure=0.0}",
+        ],
+        "lbm-pressure-channel-re100",
+    );
+    assert_eq!(s["results"]["steady"], true);
+    let u = s["results"]["max_velocity"].as_f64().unwrap();
+    let exact = 1.0 - 1.0 / 1024.0;
+    assert!(
+        (u - exact).abs() < 0.01 * exact,
         "u_max {u} m/s against {exact}"
     );
 }

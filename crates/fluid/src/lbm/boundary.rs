@@ -5,10 +5,20 @@
 //! - halfway bounce-back (solid faces, obstacles, moving walls, velocity inflow):
 //!   f_q(x - c_q) = f*_qbar(x) + 2 w_q rho_w (c_q . u_w) / c_s^2 with rho_w = 1
 //!   (Ladd 1994; Krueger et al. 2017, eq. 5.27): the wall sits halfway along the link;
-//! - anti-bounce-back at a prescribed density rho_w (pressure outflow):
-//!   f_q(x - c_q) = -f*_qbar(x) + 2 w_q rho_w (1 + (c_q . u_w)^2 / (2 c_s^4) - u_w^2 / (2 c_s^2))
-//!   (Krueger et al. 2017, eq. 5.53), u_w = u(x) + (u(x) - u(x - n)) / 2 extrapolated along
-//!   the outward normal n;
+//! - pressure outflow at a prescribed density rho_w on the face: non-equilibrium
+//!   extrapolation (Guo, Zheng & Shi 2002) to the ghost cell g, whose neighbour along the
+//!   inward normal is the fluid cell n:
+//!   f*_q(g) = f^eq_q(2 rho_w - rho(n), u(n)) + f*_q(n) - f^eq_q(rho(n), u(n)),
+//!   i.e. the density extrapolated linearly so that the face (halfway between g and n) holds
+//!   rho_w, the velocity with zero normal gradient, and the non-equilibrium part (the
+//!   stress) copied from n. Anti-bounce-back (Krueger et al. 2017, eq. 5.53), used before
+//!   and still used where n is an obstacle cell, sets the even non-equilibrium part on the
+//!   face to zero: on the diagonal links of a sheared flow that part carries the shear
+//!   stress, so it put a pressure jump of order H / L of the drop at each end of a
+//!   pressure-driven channel, independent of the resolution (7-8 % too much flow at
+//!   L = 2 H, with cross-flow in the first cells). Extrapolating the velocity linearly
+//!   instead of with zero gradient was unstable at Re = 100 and tau = 0.53, and so was a
+//!   regularised (Hermite-projected) non-equilibrium part;
 //! - periodic faces: the ghost layer receives the populations that move inwards from the
 //!   opposite side (axes in turn, each over the ghost layers of the axes before it, so that
 //!   edges and corners are filled too).
@@ -40,6 +50,8 @@ pub struct Anti {
     source: usize,
     cell: usize,
     inner: usize,
+    /// the fluid cell next to the ghost cell along the normal (none: an obstacle there)
+    normal: Option<usize>,
     q: usize,
     density: f64,
 }
@@ -54,15 +66,18 @@ pub struct Links<T> {
 }
 
 /// The tag of a ghost cell outside the domain across the faces `outside` (axis, side):
-/// periodic ghost when every face is periodic, else the most restrictive face (resting wall,
-/// moving wall, outflow, inflow; lower axis first).
+/// periodic ghost when every face is periodic, else, in this order, a velocity inflow (so
+/// that the diagonal links of the cells beside a wall carry the inflow's momentum too and a
+/// plug inflow U brings in exactly rho U per face area: as a resting-wall corner these links
+/// lost 2 of the 6 parts of U in the two rows beside the walls, 2 % of the flux over 16
+/// rows), a resting wall, a moving wall, an outflow; lower axis first.
 pub(crate) fn ghost_tag(boundaries: &[[LbmBoundary; 2]; 3], outside: &[(usize, usize)]) -> u8 {
     let rank = |b: &LbmBoundary| match b {
         LbmBoundary::Periodic => 9,
-        LbmBoundary::Wall { velocity } if velocity.iter().all(|&v| v == 0.0) => 0,
-        LbmBoundary::Wall { .. } => 1,
-        LbmBoundary::Outflow { .. } => 2,
-        LbmBoundary::Inflow { .. } => 3,
+        LbmBoundary::Inflow { .. } => 0,
+        LbmBoundary::Wall { velocity } if velocity.iter().all(|&v| v == 0.0) => 1,
+        LbmBoundary::Wall { .. } => 2,
+        LbmBoundary::Outflow { .. } => 3,
     };
     let best = outside
         .iter()
@@ -122,18 +137,25 @@ impl<T: Real> Links<T> {
                         LbmBoundary::Outflow { density } => {
                             let f = (tag - BOUNDARY) as usize;
                             let (a, side) = (f / 2, f % 2);
-                            // one cell further from the face, inwards
-                            let inner = if side == 0 {
-                                cell + st[a]
-                            } else {
-                                cell - st[a]
+                            let inward = |x: usize, k: usize| {
+                                if side == 0 {
+                                    x + k * st[a]
+                                } else {
+                                    x - k * st[a]
+                                }
                             };
+                            // one cell further from the face, inwards
+                            let inner = inward(cell, 1);
                             let inner = if lbm.tag[inner] == FLUID { inner } else { cell };
+                            // the ghost's own neighbour along the normal
+                            let n1 = inward(s, 1);
+                            let normal = (lbm.tag[n1] == FLUID).then_some(n1);
                             links.anti.push(Anti {
                                 target,
                                 source,
                                 cell,
                                 inner,
+                                normal,
                                 q,
                                 density,
                             });
@@ -173,6 +195,20 @@ pub(crate) fn fill<L: Lattice, T: Real>(lbm: &mut Lbm<L, T>) {
         });
     }
     for a in &links.anti {
+        let c = L::C[a.q];
+        let equilibrium = |rho: f64, u: &[f64; 3]| {
+            let cu: f64 = (0..3).map(|k| c[k] as f64 * u[k]).sum();
+            let usq: f64 = u.iter().map(|x| x * x).sum();
+            L::W[a.q] * rho * (1.0 + 3.0 * cu + 4.5 * cu * cu - 1.5 * usq)
+        };
+        if let Some(n1) = a.normal {
+            // non-equilibrium extrapolation to the ghost cell (see the module comment)
+            let (rho1, u1) = lbm.moments(n1);
+            let rho_g = 2.0 * a.density - rho1;
+            let neq = lbm.f[a.q * lbm.plane + n1].f64() - equilibrium(rho1, &u1);
+            lbm.f[a.target] = T::of(equilibrium(rho_g, &u1) + neq);
+            continue;
+        }
         let (_, u0) = lbm.moments(a.cell);
         let uw: [f64; 3] = if a.inner == a.cell {
             u0
@@ -180,7 +216,6 @@ pub(crate) fn fill<L: Lattice, T: Real>(lbm: &mut Lbm<L, T>) {
             let (_, u1) = lbm.moments(a.inner);
             std::array::from_fn(|k| 1.5 * u0[k] - 0.5 * u1[k])
         };
-        let c = L::C[a.q];
         let cu: f64 = (0..3).map(|k| c[k] as f64 * uw[k]).sum();
         let usq: f64 = uw.iter().map(|x| x * x).sum();
         let eq = 2.0 * L::W[a.q] * a.density * (1.0 + 4.5 * cu * cu - 1.5 * usq);

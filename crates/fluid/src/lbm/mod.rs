@@ -14,8 +14,9 @@
 //! - halfway bounce-back on solid cells (faces and obstacle masks), with Ladd's (1994),
 //!   J. Fluid Mech. 271:285, momentum term 2 w_q rho_w (c_q . u_w) / c_s^2 for moving walls;
 //! - velocity inflow: the same moving-wall bounce-back with the inflow velocity;
-//! - pressure outflow: anti-bounce-back with a prescribed density (Krueger et al. 2017,
-//!   eq. 5.53), the wall velocity extrapolated from the two nearest fluid cells;
+//! - pressure outflow (or pressure inlet): the prescribed density on the face by
+//!   non-equilibrium extrapolation (Guo, Zheng & Shi 2002, Chinese Phys. 11:366) to the
+//!   ghost layer, anti-bounce-back (Krueger et al. 2017, eq. 5.53) beside obstacles;
 //! - periodic faces through a ghost layer copied before the sweep.
 //!
 //! Physical units stay outside: [`units::LatticeUnits`] converts to and from SI.
@@ -64,7 +65,7 @@ pub enum LbmBoundary {
     Inflow {
         velocity: [f64; 3],
     },
-    /// anti-bounce-back at the prescribed density (lattice units, 1 = reference)
+    /// the prescribed density on the face (lattice units, 1 = reference), see [`boundary`]
     Outflow {
         density: f64,
     },
