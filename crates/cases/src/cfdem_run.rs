@@ -19,7 +19,9 @@
 //!
 //! Outputs besides the DEM ones: `series.csv` gets the superficial velocity, the bed pressure
 //! drop (mean pressure of the cell layer next to the distributor minus that next to the
-//! outlet, less the gas's own hydrostatic part), the bed height (twice the mean height of the
+//! outlet, less the gas's own hydrostatic part, plus the drop below the first cell centre:
+//! the pressure force per area on the particles there, see
+//! [`granflow_couple::unresolved::CfdDem::folded_pressure_force`]), the bed height (twice the mean height of the
 //! particles above the distributor), gas and particle momentum; `fluid_N.vti` the gas
 //! pressure, velocity and void fraction; with `gas.average_from` (s) the time-averaged void
 //! fraction and particle velocity per cell (`average.vti`) and their profiles across the bed
@@ -498,7 +500,14 @@ pub fn bed_state(c: &CfdDem, flow_axis: Option<(usize, usize)>, inflow: f64) -> 
     let (lo_layer, hi_layer) = if bottom == 0 { (0, n - 1) } else { (n - 1, 0) };
     let g = c.gas.settings.gravity[a].abs();
     let dz = (n - 1) as f64 * grid.spacing[a];
-    let dp = layer_mean(lo_layer) - layer_mean(hi_layer) - c.gas.settings.density * g * dz;
+    let area: f64 = (0..3)
+        .filter(|&b| b != a)
+        .map(|b| grid.spacing[b] * grid.cells[b] as f64)
+        .product();
+    // the drop below the first cell centre: the pressure force on the particles there
+    // (those whose weights moved off the distributor face), per area
+    let below = c.folded_pressure_force(a, bottom) / area;
+    let dp = layer_mean(lo_layer) - layer_mean(hi_layer) - c.gas.settings.density * g * dz + below;
     let floor = if bottom == 0 {
         grid.origin[a]
     } else {
@@ -510,10 +519,6 @@ pub fn bed_state(c: &CfdDem, flow_axis: Option<(usize, usize)>, inflow: f64) -> 
     } else {
         x.iter().map(|x| (x[a] - floor).abs()).sum::<f64>() / x.len() as f64
     };
-    let area: f64 = (0..3)
-        .filter(|&b| b != a)
-        .map(|b| grid.spacing[b] * grid.cells[b] as f64)
-        .product();
     BedState {
         time: c.gas.time,
         inflow,
@@ -524,24 +529,29 @@ pub fn bed_state(c: &CfdDem, flow_axis: Option<(usize, usize)>, inflow: f64) -> 
 }
 
 /// u_mf and the plateau from a ramp's samples: the plateau is the mean pressure drop at the
-/// ramp's largest velocity (within 2 %: the hold at the top of the ramp); u_mf is where the fixed-bed branch of the
+/// ramp's largest velocity (within 2 %: the hold at the top of the ramp), over every gas
+/// step of the hold where it was recorded, else over the rows; u_mf is where the fixed-bed branch of the
 /// decreasing part (dp = a U + b U^2, least squares over the last samples, all below 85 % of
 /// the plateau, back to the last one above it) meets the plateau (the usual reading of a
 /// defluidization curve, Kunii & Levenspiel 1991, ch. 3). None without such samples.
-pub fn minimum_fluidization(samples: &[BedState]) -> Option<(f64, f64)> {
+fn minimum_fluidization(samples: &[BedState], hold: &HoldAverage) -> Option<(f64, f64)> {
     let u_max = samples.iter().map(|s| s.inflow).fold(0.0, f64::max);
     if u_max <= 0.0 {
         return None;
     }
-    let top: Vec<f64> = samples
-        .iter()
-        .filter(|s| s.inflow >= 0.98 * u_max)
-        .map(|s| s.pressure_drop)
-        .collect();
-    if top.is_empty() {
-        return None;
-    }
-    let plateau = top.iter().sum::<f64>() / top.len() as f64;
+    let plateau = if hold.steps > 0 {
+        hold.pressure_drop / hold.steps as f64
+    } else {
+        let top: Vec<f64> = samples
+            .iter()
+            .filter(|s| s.inflow >= 0.98 * u_max)
+            .map(|s| s.pressure_drop)
+            .collect();
+        if top.is_empty() {
+            return None;
+        }
+        top.iter().sum::<f64>() / top.len() as f64
+    };
     let peak = samples
         .iter()
         .position(|s| s.inflow >= u_max)
@@ -737,6 +747,36 @@ struct DriverState {
     particle_steps: f64,
     #[serde(default)]
     vibrated: Option<crate::vibrated::VibratedLog>,
+    #[serde(default)]
+    hold: HoldAverage,
+}
+
+/// Time averages over the hold at the top of a ramp (every gas step whose superficial
+/// velocity is within 2 % of the ramp's largest): a slugging bed's pressure drop swings by
+/// half its mean within a slug period, so sampled rows are too coarse for the plateau.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+struct HoldAverage {
+    steps: u64,
+    /// sum over the steps of the bed pressure drop, Pa
+    pressure_drop: f64,
+    /// sum over the steps of the floor's load per area, Pa
+    wall_load: f64,
+    /// the particles' momentum along the flow axis (towards the outlet) at the first and the
+    /// last step of the hold, kg m/s, and the times, s
+    start: Option<(f64, f64)>,
+    end: Option<(f64, f64)>,
+}
+
+impl HoldAverage {
+    fn add(&mut self, s: &BedState, time: f64, momentum: f64) {
+        self.steps += 1;
+        self.pressure_drop += s.pressure_drop;
+        self.wall_load += s.wall_load;
+        if self.start.is_none() {
+            self.start = Some((time, momentum));
+        }
+        self.end = Some((time, momentum));
+    }
 }
 
 /// The gas file beside a checkpoint: `checkpoint_N.gfc` -> `checkpoint_N.gas.gfc`.
@@ -972,6 +1012,7 @@ pub fn run_cfdem_case(
     let mut status = Status::Completed;
     let mut error = None;
     let mut last_report = Instant::now();
+    let ramp_top = gas_cfg.ramp.iter().map(|r| r[1]).fold(0.0, f64::max);
     let h_min = coupled
         .gas
         .grid()
@@ -1043,8 +1084,18 @@ pub fn run_cfdem_case(
             crate::run::vtk_frame(&coupled.dem, &opts.out, &mut state.pvd_particles)?;
         }
         let last_poisson = coupled.last_gas.poisson_iterations;
+        let inflow = gas_cfg.inflow_at(coupled.gas.time);
+        if let Some((a, bottom)) = flow_axis
+            && ramp_top > 0.0
+            && inflow >= 0.98 * ramp_top
+        {
+            let s = bed_state(&coupled, flow_axis, inflow);
+            let sign = if bottom == 0 { 1.0 } else { -1.0 };
+            let (_, mp) = coupled.momentum();
+            state.hold.add(&s, coupled.gas.time, sign * mp[a]);
+        }
         if step % every == 0 || step == total {
-            let s = bed_state(&coupled, flow_axis, gas_cfg.inflow_at(coupled.gas.time));
+            let s = bed_state(&coupled, flow_axis, inflow);
             state.samples.push(s);
             write_row(&coupled, &s, last_poisson, state.loop_s)?;
         }
@@ -1115,19 +1166,23 @@ pub fn run_cfdem_case(
         let weight = (p.mass.iter().sum::<f64>() - gas_cfg.reference_density() * p.volume()) * g;
         r.insert("bed_weight_per_area".into(), json!(weight / area));
         if !p.is_empty() && !gas_cfg.ramp.is_empty() {
-            if let Some((u_mf, plateau)) = minimum_fluidization(samples) {
+            let hold = &state.hold;
+            if let Some((u_mf, plateau)) = minimum_fluidization(samples, hold) {
                 r.insert("u_mf".into(), json!(u_mf));
                 r.insert("dp_plateau".into(), json!(plateau));
-                let u_max = samples.iter().map(|s| s.inflow).fold(0.0, f64::max);
-                let top: Vec<f64> = samples
-                    .iter()
-                    .filter(|s| s.inflow >= 0.98 * u_max)
-                    .map(|s| s.wall_load)
-                    .collect();
-                r.insert(
-                    "wall_load_plateau".into(),
-                    json!(top.iter().sum::<f64>() / top.len().max(1) as f64),
-                );
+                let n = hold.steps.max(1) as f64;
+                r.insert("wall_load_plateau".into(), json!(hold.wall_load / n));
+                // the rest of the bed's momentum balance over the hold: the change of the
+                // particles' momentum per area and time, Pa (dp + load - this = weight)
+                if let (Some((t0, p0)), Some((t1, p1))) = (hold.start, hold.end)
+                    && t1 > t0
+                {
+                    r.insert(
+                        "momentum_rate_plateau".into(),
+                        json!((p1 - p0) / (t1 - t0) / area),
+                    );
+                    r.insert("hold_duration".into(), json!(t1 - t0));
+                }
             } else {
                 r.insert("u_mf".into(), Value::Null);
                 r.insert("dp_plateau".into(), Value::Null);

@@ -19,11 +19,13 @@
 //! 2. gamma_a from u^n interpolated to the particle and v^n; beta_f and s_f;
 //! 3. the gas step with the drag implicit in u (stable for dense beds of fine powders);
 //! 4. each particle's fluid force from u^n+1 and grad P^n+1, held fixed over the n DEM
-//!    sub-steps (the drag with the weights of step 2; the pressure force -V grad P with the
-//!    weights as mapped, before the move off fixed faces, so that it matches the gas's
-//!    -eps_f grad P face by face: the fixed face's grad P is zero, and the total pressure
-//!    force on gas and particles is -grad P over the solved faces, i.e. the pressure drop); the drag impulse the particles receive is exactly the one the
-//!    gas lost, so gas plus particles conserve momentum to round-off (tested).
+//!    sub-steps (drag and pressure force -V grad P with the weights of step 2, those on
+//!    fixed faces moved inside: no gradient is solved on a fixed face, and the particles
+//!    beside a distributor need the pressure support of the face above them; the pressure
+//!    force on that moved volume is the part of the bed's pressure drop that lies below the
+//!    first cell centre, [`CfdDem::folded_pressure_force`]); the drag impulse the particles
+//!    receive is exactly the one the gas lost, so gas plus particles conserve momentum to
+//!    round-off (tested).
 
 use crate::closure::{
     Beetstra2007, DragClosure, ErgunWenYu, KochHill, Tenneti2011, VanDerHoef2005,
@@ -129,10 +131,12 @@ pub struct CfdDem {
     /// what the last gas step did
     pub last_gas: StepReport,
     cell_weights: Weights,
-    /// face weights for the drag: those on fixed faces moved to the first solved face
+    /// face weights for the drag and the pressure force: those on fixed faces moved to the
+    /// first solved face
     face_weights: Vec<Weights>,
-    /// face weights as mapped, for the pressure force (consistent with eps_f)
-    pressure_weights: Vec<Weights>,
+    /// per axis, on each first solved face, the particle volume whose weights were moved
+    /// there from the fixed face beside it, m^3
+    folded_volume: Vec<Vec<f64>>,
     volume: Vec<f64>,
     diameter: Vec<f64>,
     gamma: Vec<f64>,
@@ -180,7 +184,7 @@ impl CfdDem {
             last_gas: StepReport::default(),
             cell_weights: Weights::default(),
             face_weights: (0..dim).map(|_| Weights::default()).collect(),
-            pressure_weights: (0..dim).map(|_| Weights::default()).collect(),
+            folded_volume: (0..dim).map(|_| vec![0.0; len]).collect(),
             volume,
             diameter,
             gamma: vec![0.0; n],
@@ -285,8 +289,13 @@ impl CfdDem {
                     }
                 }
             }
-            self.pressure_weights[a].clone_from(&self.face_weights[a]);
-            fold_fixed_faces(&self.gas, a, &mut self.face_weights[a]);
+            fold_fixed_faces(
+                &self.gas,
+                a,
+                &mut self.face_weights[a],
+                &self.volume,
+                &mut self.folded_volume[a],
+            );
         }
         self.stats = stats;
         self.timers.mapping += t0.elapsed().as_secs_f64();
@@ -360,6 +369,28 @@ impl CfdDem {
         self.timers.mapping += t0.elapsed().as_secs_f64();
     }
 
+    /// The pressure force along axis `a` on the particle volume moved off the fixed face on
+    /// side `side` (0 low, 1 high) to the first solved face beside it, N: with the pressure
+    /// over the solved faces it makes up the force the gas pressure puts on the bed (the
+    /// lowest half cell next to a distributor holds no gas momentum equation of its own).
+    pub fn folded_pressure_force(&self, a: usize, side: usize) -> f64 {
+        let mut grad = vec![0.0; self.field.len()];
+        self.gas.pressure_gradient(a, &mut grad);
+        let lay = self.gas.lay;
+        let first = if side == 0 {
+            1
+        } else {
+            self.gas.grid().cells[a] as isize - 1
+        };
+        self.folded_volume[a]
+            .iter()
+            .zip(&grad)
+            .enumerate()
+            .filter(|(c, _)| lay.coords(*c)[a] == first)
+            .map(|(_, (v, g))| -v * g)
+            .sum()
+    }
+
     /// The fluid force on every particle from the current gas: drag and -V grad P, N.
     pub fn fluid_forces(&mut self) -> Vec<Vec3> {
         let u = self.gather_velocity();
@@ -369,8 +400,7 @@ impl CfdDem {
         let mut grad = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
         for (a, g) in grad.iter_mut().enumerate().take(dim) {
             self.gas.pressure_gradient(a, &mut self.field);
-            self.mapping
-                .gather(&self.pressure_weights[a], &self.field, g);
+            self.mapping.gather(&self.face_weights[a], &self.field, g);
         }
         self.timers.mapping += t0.elapsed().as_secs_f64();
         let v = &self.dem.particles.velocity;
@@ -469,8 +499,19 @@ impl CfdDem {
 }
 
 /// Moves the weights on a face whose normal velocity is fixed (a wall, the distributor) to
-/// the first solved face inside, so all drag reaches the gas.
-fn fold_fixed_faces(gas: &AveragedGas, a: usize, w: &mut Weights) {
+/// the first solved face inside, so all drag reaches the gas and the particles beside the
+/// face feel its pressure gradient (on the fixed face itself no momentum equation is solved;
+/// left there, the particles in the half cell next to a distributor lost most of their
+/// pressure support and the floor carried 4-5 % of a fluidized bed). `folded` gets, per
+/// first solved face, the particle volume (`volume` per particle) moved there.
+fn fold_fixed_faces(
+    gas: &AveragedGas,
+    a: usize,
+    w: &mut Weights,
+    volume: &[f64],
+    folded: &mut [f64],
+) {
+    folded.iter_mut().for_each(|x| *x = 0.0);
     let [lo, hi] = gas.settings.boundaries[a];
     if lo == Boundary::Periodic {
         return;
@@ -480,6 +521,18 @@ fn fold_fixed_faces(gas: &AveragedGas, a: usize, w: &mut Weights) {
     let s = lay.stride[a];
     let fix_lo = lo.fixes_normal_velocity();
     let fix_hi = hi.fixes_normal_velocity();
+    // the moved volumes, serially in particle order (deterministic sums)
+    for (p, v) in volume.iter().enumerate().take(w.len()) {
+        for e in w.offsets[p] as usize..w.offsets[p + 1] as usize {
+            let c = w.index[e] as usize;
+            let x = lay.coords(c)[a];
+            if fix_lo && x <= 0 {
+                folded[c + s] += v * w.weight[e];
+            } else if fix_hi && x >= n {
+                folded[c - s] += v * w.weight[e];
+            }
+        }
+    }
     w.index.par_iter_mut().with_min_len(4096).for_each(|c| {
         let x = lay.coords(*c as usize)[a];
         if fix_lo && x <= 0 {

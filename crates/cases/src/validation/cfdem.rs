@@ -325,12 +325,13 @@ pub fn validate_fluidization() -> Result<Validation> {
         0.03,
         SRC_WEIGHT,
     ));
+    let rate = num(r, "momentum_rate_plateau")?;
     v.checks.push(Check::relative(
-        "plateau plus the floor's load during the hold (momentum balance of the bed), Pa",
-        plateau + num(r, "wall_load_plateau")?,
+        "plateau plus the floor's load less the particles' momentum change per area and time, over the hold (momentum balance of the bed), Pa",
+        plateau + num(r, "wall_load_plateau")? - rate,
         weight,
-        0.03,
-        "force balance of the particles: gas pressure drop plus wall load carry the weight (time average over the hold)",
+        0.01,
+        "momentum balance of the particles over the hold: gas pressure drop and floor load carry the weight and change the bed's momentum (every gas step averaged)",
     ));
     let u_mf = num(r, "u_mf")?;
     for (key, what) in [("u_mf_wen_yu", "Wen-Yu"), ("u_mf_ergun", "Ergun")] {
@@ -343,10 +344,11 @@ pub fn validate_fluidization() -> Result<Validation> {
         ));
     }
     v.notes.push(format!(
-        "settled bed void fraction {:.3}, at u_mf {:.3}; floor load during the hold {:.1} Pa (plateau plus floor load: {:.1} Pa); particle-steps/s {:.3e}; gas {:.1} s, mapping {:.1} s, drag {:.1} s, DEM {:.1} s of {:.1} s",
+        "settled bed void fraction {:.3}, at u_mf {:.3}; floor load during the hold {:.1} Pa, the particles' momentum change {:.1} Pa, plateau plus floor load: {:.1} Pa; particle-steps/s {:.3e}; gas {:.1} s, mapping {:.1} s, drag {:.1} s, DEM {:.1} s of {:.1} s",
         num(r, "void_fraction_initial")?,
         num(r, "void_fraction_mf")?,
         num(r, "wall_load_plateau")?,
+        rate,
         plateau + num(r, "wall_load_plateau")?,
         num(&s["timing"], "particle_steps_per_s")?,
         num(&s["timing"], "gas_s")?,
