@@ -12,7 +12,8 @@
 //!   i.e. the density extrapolated linearly so that the face (halfway between g and n) holds
 //!   rho_w, the velocity with zero normal gradient, and the non-equilibrium part (the
 //!   stress) copied from n. Anti-bounce-back (Krueger et al. 2017, eq. 5.53), used before
-//!   and still used where n is an obstacle cell, sets the even non-equilibrium part on the
+//!   and still used where n is not a fluid cell (an obstacle, or the periodic ghost layer
+//!   on the edge where a pressure face meets a periodic one), sets the even non-equilibrium part on the
 //!   face to zero: on the diagonal links of a sheared flow that part carries the shear
 //!   stress, so it put a pressure jump of order H / L of the drop at each end of a
 //!   pressure-driven channel, independent of the resolution (7-8 % too much flow at
@@ -50,7 +51,8 @@ pub struct Anti {
     source: usize,
     cell: usize,
     inner: usize,
-    /// the fluid cell next to the ghost cell along the normal (none: an obstacle there)
+    /// the fluid cell next to the ghost cell along the normal (none: an obstacle or a
+    /// periodic ghost there)
     normal: Option<usize>,
     q: usize,
     density: f64,
