@@ -1085,19 +1085,19 @@ pub fn run_cfdem_case(
         }
         let last_poisson = coupled.last_gas.poisson_iterations;
         let inflow = gas_cfg.inflow_at(coupled.gas.time);
-        if let Some((a, bottom)) = flow_axis
-            && ramp_top > 0.0
-            && inflow >= 0.98 * ramp_top
-        {
+        let in_hold = ramp_top > 0.0 && inflow >= 0.98 * ramp_top;
+        let row = step % every == 0 || step == total;
+        if in_hold || row {
             let s = bed_state(&coupled, flow_axis, inflow);
-            let sign = if bottom == 0 { 1.0 } else { -1.0 };
-            let (_, mp) = coupled.momentum();
-            state.hold.add(&s, coupled.gas.time, sign * mp[a]);
-        }
-        if step % every == 0 || step == total {
-            let s = bed_state(&coupled, flow_axis, inflow);
-            state.samples.push(s);
-            write_row(&coupled, &s, last_poisson, state.loop_s)?;
+            if in_hold && let Some((a, bottom)) = flow_axis {
+                let sign = if bottom == 0 { 1.0 } else { -1.0 };
+                let (_, mp) = coupled.momentum();
+                state.hold.add(&s, coupled.gas.time, sign * mp[a]);
+            }
+            if row {
+                state.samples.push(s);
+                write_row(&coupled, &s, last_poisson, state.loop_s)?;
+            }
         }
         if case.output.vtk && case.output.vtk_every > 0 && step % case.output.vtk_every == 0 {
             gas_frame(&coupled, &opts.out, &mut state.pvd_gas)?;

@@ -119,6 +119,23 @@ fn unit_conversion_gives_the_same_si_answer_at_two_resolutions_and_two_tau() {
     }
 }
 
+/// The TRT channel 2 m long and 1 m wide between a face at 0.16 Pa (x = 0) and one at 0 Pa
+/// (x = 2 m), G = 0.08 Pa/m, with the given extra settings: its steady peak speed, m/s.
+fn pressure_channel(extra: &[&str], name: &str) -> f64 {
+    let mut set = vec![
+        "domain.hi=[2.0,1.0,0.01]",
+        "domain.periodic=[false,false,false]",
+        "fluid.pressure_gradient=[0.0,0.0,0.0]",
+        "fluid.collision=\"trt\"",
+        "fluid.boundary.xlo={kind=\"outflow\",pressure=0.16}",
+        "fluid.boundary.xhi={kind=\"outflow\",pressure=0.0}",
+    ];
+    set.extend_from_slice(extra);
+    let s = run(CHANNEL, &set, name);
+    assert_eq!(s["results"]["steady"], true, "{name}");
+    s["results"]["max_velocity"].as_f64().unwrap()
+}
+
 #[test]
 fn pressure_outflow_faces_drive_poiseuille_flow() {
     // pressure faces at both ends: p = 0.16 Pa at x = 0 and 0 at x = 2 m over walls 1 m
@@ -127,22 +144,10 @@ fn pressure_outflow_faces_drive_poiseuille_flow() {
     // The lattice gas is compressible: the drop must be small against rho c_s^2, here
     // 0.16 Pa against 100 Pa at Mach 0.01 (at the default Mach 0.05 it is 4 Pa, and the
     // density falls by 4 % along the channel)
-    let s = run(
-        CHANNEL,
-        &[
-            "domain.hi=[2.0,1.0,0.01]",
-            "domain.periodic=[false,false,false]",
-            "grid.cells=[32,16]",
-            "fluid.pressure_gradient=[0.0,0.0,0.0]",
-            "fluid.collision=\"trt\"",
-            "fluid.mach=0.01",
-            "fluid.boundary.xlo={kind=\"outflow\",pressure=0.16}",
-            "fluid.boundary.xhi={kind=\"outflow\",pressure=0.0}",
-        ],
+    let u = pressure_channel(
+        &["grid.cells=[32,16]", "fluid.mach=0.01"],
         "lbm-pressure-channel",
     );
-    assert_eq!(s["results"]["steady"], true);
-    let u = s["results"]["max_velocity"].as_f64().unwrap();
     let exact = 0.1 * (1.0 - 1.0 / 256.0);
     assert!(
         (u - exact).abs() < 0.005 * exact,
@@ -156,23 +161,14 @@ fn pressure_faces_hold_the_parabola_at_re_100() {
     // cells): unidirectional flow solves the Navier-Stokes equations, so u_max = G H^2 / (8
     // rho nu) = 1 m/s still; within 1 % (measured -0.17 %); the face rule must stay stable
     // this close to tau = 1/2
-    let s = run(
-        CHANNEL,
+    let u = pressure_channel(
         &[
-            "domain.hi=[2.0,1.0,0.01]",
-            "domain.periodic=[false,false,false]",
             "grid.cells=[64,32]",
-            "fluid.pressure_gradient=[0.0,0.0,0.0]",
-            "fluid.collision=\"trt\"",
             "fluid.viscosity=0.01",
             "fluid.reference_velocity=1.0",
-            "fluid.boundary.xlo={kind=\"outflow\",pressure=0.16}",
-            "fluid.boundary.xhi={kind=\"outflow\",pressure=0.0}",
         ],
         "lbm-pressure-channel-re100",
     );
-    assert_eq!(s["results"]["steady"], true);
-    let u = s["results"]["max_velocity"].as_f64().unwrap();
     let exact = 1.0 - 1.0 / 1024.0;
     assert!(
         (u - exact).abs() < 0.01 * exact,

@@ -134,9 +134,9 @@ pub struct CfdDem {
     /// face weights for the drag and the pressure force: those on fixed faces moved to the
     /// first solved face
     face_weights: Vec<Weights>,
-    /// per axis, on each first solved face, the particle volume whose weights were moved
-    /// there from the fixed face beside it, m^3
-    folded_volume: Vec<Vec<f64>>,
+    /// per axis and side (low, high), on each first solved face, the particle volume whose
+    /// weights were moved there from the fixed face beside it, m^3
+    folded_volume: Vec<[Vec<f64>; 2]>,
     volume: Vec<f64>,
     diameter: Vec<f64>,
     gamma: Vec<f64>,
@@ -184,7 +184,7 @@ impl CfdDem {
             last_gas: StepReport::default(),
             cell_weights: Weights::default(),
             face_weights: (0..dim).map(|_| Weights::default()).collect(),
-            folded_volume: (0..dim).map(|_| vec![0.0; len]).collect(),
+            folded_volume: (0..dim).map(|_| [vec![0.0; len], vec![0.0; len]]).collect(),
             volume,
             diameter,
             gamma: vec![0.0; n],
@@ -376,18 +376,10 @@ impl CfdDem {
     pub fn folded_pressure_force(&self, a: usize, side: usize) -> f64 {
         let mut grad = vec![0.0; self.field.len()];
         self.gas.pressure_gradient(a, &mut grad);
-        let lay = self.gas.lay;
-        let first = if side == 0 {
-            1
-        } else {
-            self.gas.grid().cells[a] as isize - 1
-        };
-        self.folded_volume[a]
+        self.folded_volume[a][side]
             .iter()
             .zip(&grad)
-            .enumerate()
-            .filter(|(c, _)| lay.coords(*c)[a] == first)
-            .map(|(_, (v, g))| -v * g)
+            .map(|(v, g)| -v * g)
             .sum()
     }
 
@@ -509,9 +501,11 @@ fn fold_fixed_faces(
     a: usize,
     w: &mut Weights,
     volume: &[f64],
-    folded: &mut [f64],
+    folded: &mut [Vec<f64>; 2],
 ) {
-    folded.iter_mut().for_each(|x| *x = 0.0);
+    for side in folded.iter_mut() {
+        side.iter_mut().for_each(|x| *x = 0.0);
+    }
     let [lo, hi] = gas.settings.boundaries[a];
     if lo == Boundary::Periodic {
         return;
@@ -521,24 +515,20 @@ fn fold_fixed_faces(
     let s = lay.stride[a];
     let fix_lo = lo.fixes_normal_velocity();
     let fix_hi = hi.fixes_normal_velocity();
-    // the moved volumes, serially in particle order (deterministic sums)
+    // serially in particle order, so the moved volumes sum deterministically
     for (p, v) in volume.iter().enumerate().take(w.len()) {
         for e in w.offsets[p] as usize..w.offsets[p + 1] as usize {
             let c = w.index[e] as usize;
             let x = lay.coords(c)[a];
-            if fix_lo && x <= 0 {
-                folded[c + s] += v * w.weight[e];
+            let (side, to) = if fix_lo && x <= 0 {
+                (0, c + s)
             } else if fix_hi && x >= n {
-                folded[c - s] += v * w.weight[e];
-            }
+                (1, c - s)
+            } else {
+                continue;
+            };
+            folded[side][to] += v * w.weight[e];
+            w.index[e] = to as u32;
         }
     }
-    w.index.par_iter_mut().with_min_len(4096).for_each(|c| {
-        let x = lay.coords(*c as usize)[a];
-        if fix_lo && x <= 0 {
-            *c += s as u32;
-        } else if fix_hi && x >= n {
-            *c -= s as u32;
-        }
-    });
 }

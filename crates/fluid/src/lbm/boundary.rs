@@ -28,7 +28,7 @@
 //! conflict.
 
 use super::lattice::{Lattice, Real};
-use super::{BOUNDARY, FLUID, GHOST, Lbm, LbmBoundary, OBSTACLE};
+use super::{BOUNDARY, FLUID, GHOST, Lbm, LbmBoundary, OBSTACLE, equilibrium};
 
 /// One bounce-back link: `f[target] = w1 f[source] + w2 f[second] + add`. Halfway
 /// bounce-back has w1 = 1, w2 = 0; the interpolated bounce-back of Bouzidi, Firdaouss &
@@ -197,18 +197,12 @@ pub(crate) fn fill<L: Lattice, T: Real>(lbm: &mut Lbm<L, T>) {
         });
     }
     for a in &links.anti {
-        let c = L::C[a.q];
-        let equilibrium = |rho: f64, u: &[f64; 3]| {
-            let cu: f64 = (0..3).map(|k| c[k] as f64 * u[k]).sum();
-            let usq: f64 = u.iter().map(|x| x * x).sum();
-            L::W[a.q] * rho * (1.0 + 3.0 * cu + 4.5 * cu * cu - 1.5 * usq)
-        };
         if let Some(n1) = a.normal {
             // non-equilibrium extrapolation to the ghost cell (see the module comment)
             let (rho1, u1) = lbm.moments(n1);
             let rho_g = 2.0 * a.density - rho1;
-            let neq = lbm.f[a.q * lbm.plane + n1].f64() - equilibrium(rho1, &u1);
-            lbm.f[a.target] = T::of(equilibrium(rho_g, &u1) + neq);
+            let neq = lbm.f[a.q * lbm.plane + n1].f64() - equilibrium::<L>(a.q, rho1, u1);
+            lbm.f[a.target] = T::of(equilibrium::<L>(a.q, rho_g, u1) + neq);
             continue;
         }
         let (_, u0) = lbm.moments(a.cell);
@@ -218,9 +212,9 @@ pub(crate) fn fill<L: Lattice, T: Real>(lbm: &mut Lbm<L, T>) {
             let (_, u1) = lbm.moments(a.inner);
             std::array::from_fn(|k| 1.5 * u0[k] - 0.5 * u1[k])
         };
-        let cu: f64 = (0..3).map(|k| c[k] as f64 * uw[k]).sum();
-        let usq: f64 = uw.iter().map(|x| x * x).sum();
-        let eq = 2.0 * L::W[a.q] * a.density * (1.0 + 4.5 * cu * cu - 1.5 * usq);
+        // twice the even part of the equilibrium at rho_w, u_w
+        let minus_uw = uw.map(|x| -x);
+        let eq = equilibrium::<L>(a.q, a.density, uw) + equilibrium::<L>(a.q, a.density, minus_uw);
         lbm.f[a.target] = T::of(eq) - lbm.f[a.source];
     }
     lbm.links = links;
