@@ -27,8 +27,10 @@
 //! fraction and particle velocity per cell (`average.vti`) and their profiles across the bed
 //! per cell layer (`profiles.csv`); summary.json "results" `pressure_drop`,
 //! `bed_height`, `bed_weight_per_area` and for a ramp `u_mf`, `dp_plateau`, with the
-//! Wen-Yu and Ergun estimates `u_mf_wen_yu` and `u_mf_ergun` for the same particles.
+//! Wen-Yu and Ergun estimates `u_mf_wen_yu` and `u_mf_ergun` for the same particles (Ergun,
+//! 1952, at the void fraction of the bed's interior on the falling fixed-bed branch).
 
+use crate::bubbles::{Bubble, BubbleTracker};
 use crate::build::{self, Scenario};
 use crate::checkpoint::{self, Header};
 use crate::config::{Case, non_negative, positive};
@@ -118,8 +120,16 @@ pub struct GasConfig {
     #[serde(default = "default_courant")]
     pub max_courant: f64,
     /// from this time on (s), average the void fraction and the particle velocity per cell
-    /// over every gas step: `average.vti` and `profiles.csv` at the end
+    /// over every gas step: `average.vti` and `profiles.csv` at the end; in a bed with a
+    /// distributor also the bubble statistics (`bubbles.csv`)
     pub average_from: Option<f64>,
+    /// void fraction above which a gas cell belongs to a bubble (see [`crate::bubbles`])
+    #[serde(default = "default_bubble_threshold")]
+    pub bubble_threshold: f64,
+}
+
+fn default_bubble_threshold() -> f64 {
+    0.8
 }
 
 fn yes() -> bool {
@@ -254,6 +264,13 @@ impl GasConfig {
         positive("gas.max_courant", self.max_courant)?;
         if let Some(t) = self.average_from {
             non_negative("gas.average_from", t)?;
+        }
+        if !(self.bubble_threshold > 0.0 && self.bubble_threshold < 1.0) {
+            return Err(Error::input(
+                "gas.bubble_threshold",
+                self.bubble_threshold,
+                "a void fraction between 0 and 1 (exclusive)",
+            ));
         }
         if case.solid.hard() {
             return Err(Error::input(
@@ -468,6 +485,11 @@ pub struct BedState {
     /// the particles' force on the walls towards the distributor per cross-section, Pa
     #[serde(default)]
     pub wall_load: f64,
+    /// void fraction of the bed's interior, from two mean diameters above the distributor to
+    /// two below the bed height (exact sphere-slab volumes); the bed height's mean void
+    /// fraction where the bed is thinner than six diameters
+    #[serde(default)]
+    pub interior_void_fraction: f64,
 }
 
 /// Pressure drop across the bed and bed height (see the module comment).
@@ -513,7 +535,8 @@ pub fn bed_state(c: &CfdDem, flow_axis: Option<(usize, usize)>, inflow: f64) -> 
     } else {
         grid.origin[a] + n as f64 * grid.spacing[a]
     };
-    let x = &c.dem.particles.position;
+    let particles = &c.dem.particles;
+    let x = &particles.position;
     let mean = if x.is_empty() {
         0.0
     } else {
@@ -525,7 +548,56 @@ pub fn bed_state(c: &CfdDem, flow_axis: Option<(usize, usize)>, inflow: f64) -> 
         pressure_drop: dp,
         bed_height: 2.0 * mean,
         wall_load: wall_load(c, flow_axis) / area,
+        interior_void_fraction: interior_void_fraction(
+            x,
+            &particles.radius,
+            a,
+            floor,
+            2.0 * mean,
+            area,
+        ),
     }
+}
+
+/// Void fraction of a bed's interior: the slab from two mean diameters above the floor to two
+/// below the bed height `height` (m), along axis `a`, over the cross-section `area` (m^2),
+/// from each sphere's exact volume inside the slab. The loose layers at the distributor and
+/// at the free surface (a sphere's first layer against a plane leaves a void fraction near
+/// 0.5) are left out: they carry little of a fixed bed's pressure drop, so the Ergun
+/// estimate takes this voidage. The whole bed's mean where the bed is thinner than six
+/// diameters.
+fn interior_void_fraction(
+    x: &[granflow_core::Vec3],
+    radius: &[f64],
+    a: usize,
+    floor: f64,
+    height: f64,
+    area: f64,
+) -> f64 {
+    if x.is_empty() || height <= 0.0 {
+        return 1.0;
+    }
+    let d = 2.0 * radius.iter().sum::<f64>() / radius.len() as f64;
+    let (z0, z1) = if height > 6.0 * d {
+        (2.0 * d, height - 2.0 * d)
+    } else {
+        (0.0, height)
+    };
+    let solid: f64 = x
+        .iter()
+        .zip(radius)
+        .map(|(x, &r)| {
+            let zc = (x[a] - floor).abs();
+            // a sphere's volume between two planes at heights lo, hi from its centre
+            let (lo, hi) = ((z0 - zc).max(-r), (z1 - zc).min(r));
+            if hi > lo {
+                std::f64::consts::PI * (r * r * (hi - lo) - (hi.powi(3) - lo.powi(3)) / 3.0)
+            } else {
+                0.0
+            }
+        })
+        .sum();
+    1.0 - solid / (area * (z1 - z0))
 }
 
 /// u_mf and the plateau from a ramp's samples: the plateau is the mean pressure drop at the
@@ -533,8 +605,9 @@ pub fn bed_state(c: &CfdDem, flow_axis: Option<(usize, usize)>, inflow: f64) -> 
 /// step of the hold where it was recorded, else over the rows; u_mf is where the fixed-bed branch of the
 /// decreasing part (dp = a U + b U^2, least squares over the last samples, all below 85 % of
 /// the plateau, back to the last one above it) meets the plateau (the usual reading of a
-/// defluidization curve, Kunii & Levenspiel 1991, ch. 3). None without such samples.
-fn minimum_fluidization(samples: &[BedState], hold: &HoldAverage) -> Option<(f64, f64)> {
+/// defluidization curve, Kunii & Levenspiel 1991, ch. 3); the third figure is the interior
+/// void fraction of the bed over those fixed-bed samples. None without such samples.
+fn minimum_fluidization(samples: &[BedState], hold: &HoldAverage) -> Option<(f64, f64, f64)> {
     let u_max = samples.iter().map(|s| s.inflow).fold(0.0, f64::max);
     if u_max <= 0.0 {
         return None;
@@ -559,6 +632,7 @@ fn minimum_fluidization(samples: &[BedState], hold: &HoldAverage) -> Option<(f64
     // normal equations of dp = a U + b U^2
     let (mut s11, mut s12, mut s22, mut r1, mut r2) = (0.0, 0.0, 0.0, 0.0, 0.0);
     let mut count = 0;
+    let mut interior = 0.0;
     let last_high = samples
         .iter()
         .rposition(|s| s.pressure_drop >= 0.85 * plateau)
@@ -572,6 +646,7 @@ fn minimum_fluidization(samples: &[BedState], hold: &HoldAverage) -> Option<(f64
             s22 += u * u * u * u;
             r1 += u * s.pressure_drop;
             r2 += u * u * s.pressure_drop;
+            interior += s.interior_void_fraction;
             count += 1;
         }
     }
@@ -594,7 +669,47 @@ fn minimum_fluidization(samples: &[BedState], hold: &HoldAverage) -> Option<(f64
         }
         (-a + disc.sqrt()) / (2.0 * b)
     };
-    (u.is_finite() && u > 0.0).then_some((u, plateau))
+    (u.is_finite() && u > 0.0).then_some((u, plateau, interior / count as f64))
+}
+
+const BUBBLES_HEADER: &str =
+    "step,time,bubbles,mean_diameter,total_volume,mean_height,formed,burst,collapsed";
+
+/// Appends a row to `bubbles.csv` (the header first): gas step, time, this sample's bubbles
+/// (number, mean equivalent diameter, total volume, mean centroid height) and the running
+/// counts.
+fn bubble_row(
+    out: &Path,
+    step: u64,
+    t: f64,
+    bubbles: &[Bubble],
+    tracker: &BubbleTracker,
+) -> Result<()> {
+    let path = out.join("bubbles.csv");
+    let fresh = !path.exists();
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&path)
+        .map_err(io_err(&path))?;
+    if fresh {
+        writeln!(f, "{BUBBLES_HEADER}").map_err(io_err(&path))?;
+    }
+    let n = bubbles.len().max(1) as f64;
+    // an empty sum is -0.0: start from +0.0
+    let sum = |f: fn(&Bubble) -> f64| bubbles.iter().fold(0.0, |s, b| s + f(b));
+    writeln!(
+        f,
+        "{step},{t:.6e},{},{:.6e},{:.6e},{:.6e},{},{},{}",
+        bubbles.len(),
+        sum(|b| b.diameter) / n,
+        sum(|b| b.volume),
+        sum(|b| b.height) / n,
+        tracker.formed,
+        tracker.burst,
+        tracker.collapsed
+    )
+    .map_err(io_err(&path))
 }
 
 /// The force the particles put on the walls along the flow axis, towards the distributor
@@ -749,6 +864,8 @@ struct DriverState {
     vibrated: Option<crate::vibrated::VibratedLog>,
     #[serde(default)]
     hold: HoldAverage,
+    #[serde(default)]
+    bubbles: Option<crate::bubbles::BubbleTracker>,
 }
 
 /// Time averages over the hold at the top of a ramp (every gas step whose superficial
@@ -927,6 +1044,20 @@ pub fn run_cfdem_case(
         &series_path,
         restarted_from.as_ref().map(|_| coupled.gas.steps),
     );
+    // bubbles.csv likewise keeps only the rows up to the checkpoint (a fresh run none)
+    let bubbles_path = opts.out.join("bubbles.csv");
+    let kept_bubbles = crate::run::rows_up_to(
+        &bubbles_path,
+        restarted_from.as_ref().map(|_| coupled.gas.steps),
+    );
+    if kept_bubbles.is_empty() {
+        if bubbles_path.exists() {
+            std::fs::remove_file(&bubbles_path).map_err(io_err(&bubbles_path))?;
+        }
+    } else {
+        std::fs::write(&bubbles_path, format!("{BUBBLES_HEADER}\n{kept_bubbles}"))
+            .map_err(io_err(&bubbles_path))?;
+    }
     let file = std::fs::File::create(&series_path).map_err(io_err(&series_path))?;
     let mut series = std::io::BufWriter::new(file);
     writeln!(series, "{}", series_header()).map_err(io_err(&series_path))?;
@@ -1073,6 +1204,27 @@ pub fn run_cfdem_case(
             .is_some_and(|t| coupled.gas.time >= t - 0.5 * dt)
         {
             state.averages.add(&coupled);
+            if let Some((up, bottom)) = flow_axis {
+                let tracker = state
+                    .bubbles
+                    .get_or_insert_with(|| BubbleTracker::new(gas_cfg.bubble_threshold));
+                let eps = coupled.gas.compact(&coupled.gas.eps_cell);
+                let periodic = std::array::from_fn(|a| {
+                    coupled.gas.settings.boundaries[a][0] == Boundary::Periodic
+                });
+                tracker.sample(
+                    &eps,
+                    coupled.gas.grid(),
+                    periodic,
+                    up,
+                    bottom,
+                    coupled.gas.time,
+                );
+                if step % every == 0 || step == total {
+                    let (t, steps) = (coupled.gas.time, coupled.gas.steps);
+                    bubble_row(&opts.out, steps, t, tracker.current(), tracker)?;
+                }
+            }
         }
         if let Some(log) = state.vibrated.as_mut()
             && log.observe(case, &coupled.dem, end_time, &opts.out, observer)
@@ -1167,7 +1319,8 @@ pub fn run_cfdem_case(
         r.insert("bed_weight_per_area".into(), json!(weight / area));
         if !p.is_empty() && !gas_cfg.ramp.is_empty() {
             let hold = &state.hold;
-            if let Some((u_mf, plateau)) = minimum_fluidization(samples, hold) {
+            let fit = minimum_fluidization(samples, hold);
+            if let Some((u_mf, plateau, _)) = fit {
                 r.insert("u_mf".into(), json!(u_mf));
                 r.insert("dp_plateau".into(), json!(plateau));
                 let n = hold.steps.max(1) as f64;
@@ -1190,13 +1343,21 @@ pub fn run_cfdem_case(
             let d = 2.0 * p.radius.iter().sum::<f64>() / p.len() as f64;
             let rho_p = p.mass.iter().sum::<f64>() / p.volume();
             let mu = gas_cfg.dynamic_viscosity;
-            // the settled bed's void fraction from its height just before the gas starts (the
-            // packed-bed voidage the Ergun estimate takes), and for information the bed's
-            // void fraction on the falling branch where the velocity passes u_mf
+            // Ergun needs the packing's void fraction. The bed is only some ten diameters
+            // deep, and its loose layers at the distributor and the surface would bias the
+            // whole-bed mean: the estimate takes the interior's void fraction over the
+            // fixed-bed branch the u_mf is read from (the bed re-settled on the falling
+            // branch). For information: the whole settled bed's void fraction from its
+            // height just before the gas starts, its interior's, Ergun at the former, and the
+            // bed's void fraction on the falling branch where the velocity passes u_mf.
             let start = samples.iter().position(|s| s.inflow > 0.0).unwrap_or(1);
-            let h0 = samples[start.saturating_sub(1)].bed_height;
-            let eps_0 = 1.0 - p.volume() / (area * h0);
+            let settled = &samples[start.saturating_sub(1)];
+            let eps_0 = 1.0 - p.volume() / (area * settled.bed_height);
             r.insert("void_fraction_initial".into(), json!(eps_0));
+            r.insert(
+                "void_fraction_interior_initial".into(),
+                json!(settled.interior_void_fraction),
+            );
             let peak = samples
                 .iter()
                 .enumerate()
@@ -1211,29 +1372,26 @@ pub fn run_cfdem_case(
                 })
                 .map_or(eps_0, |s| 1.0 - p.volume() / (area * s.bed_height));
             r.insert("void_fraction_mf".into(), json!(eps_mf));
-            let eps_mf = eps_0;
+            let eps_fixed = fit
+                .map(|f| f.2)
+                .filter(|&e| e > 0.0 && e < 1.0)
+                .unwrap_or(settled.interior_void_fraction);
+            r.insert("void_fraction_fixed_branch".into(), json!(eps_fixed));
+            let rho_g = gas_cfg.reference_density();
             r.insert(
                 "u_mf_wen_yu".into(),
                 json!(closure::wen_yu_minimum_fluidization(
-                    d,
-                    rho_p,
-                    gas_cfg.reference_density(),
-                    mu,
-                    g,
-                    eps_mf
+                    d, rho_p, rho_g, mu, g, eps_fixed
                 )),
             );
-            r.insert(
-                "u_mf_ergun".into(),
-                json!(closure::ergun_minimum_fluidization(
-                    d,
-                    rho_p,
-                    gas_cfg.reference_density(),
-                    mu,
-                    g,
-                    eps_mf
-                )),
-            );
+            for (key, eps) in [("u_mf_ergun", eps_fixed), ("u_mf_ergun_initial", eps_0)] {
+                r.insert(
+                    key.into(),
+                    json!(closure::ergun_minimum_fluidization(
+                        d, rho_p, rho_g, mu, g, eps
+                    )),
+                );
+            }
         }
     }
     r.insert("particles".into(), json!(p.len()));
@@ -1248,6 +1406,18 @@ pub fn run_cfdem_case(
             "average_void_fraction".into(),
             json!(eps.iter().sum::<f64>() / eps.len() as f64),
         );
+    }
+    if let Some(b) = &state.bubbles {
+        r.insert("bubble_samples".into(), json!(b.samples));
+        r.insert("bubble_count_mean".into(), json!(b.mean_count()));
+        r.insert("bubble_diameter_mean".into(), json!(b.mean_diameter()));
+        r.insert(
+            "bubble_rise_velocity_mean".into(),
+            json!(b.mean_rise_velocity()),
+        );
+        r.insert("bubbles_formed".into(), json!(b.formed));
+        r.insert("bubbles_burst".into(), json!(b.burst));
+        r.insert("bubbles_collapsed".into(), json!(b.collapsed));
     }
     let (mg, mp) = coupled.momentum();
     r.insert("gas_momentum".into(), json!(mg.to_array()));
@@ -1280,4 +1450,60 @@ pub fn run_cfdem_case(
         timing,
         ("particles", vtk),
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use granflow_core::Vec3;
+
+    /// Simple cubic packing of spheres of diameter `d` at spacing `d`: `n` x `n` columns of
+    /// `layers` layers on a floor at z = 0.
+    fn simple_cubic(n: usize, layers: usize, d: f64) -> Vec<Vec3> {
+        (0..layers)
+            .flat_map(|k| {
+                (0..n * n).map(move |c| {
+                    let (i, j) = (c % n, c / n);
+                    Vec3::new(
+                        (i as f64 + 0.5) * d,
+                        (j as f64 + 0.5) * d,
+                        (k as f64 + 0.5) * d,
+                    )
+                })
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_interior_void_fraction_of_a_lattice_bed_is_the_lattice_s() {
+        // 12 layers: bed height 2 x mean = 12 d, the interior slab [2 d, 10 d] holds whole
+        // lattice cells, each one sphere: 1 - pi / 6 (simple cubic), to round-off
+        let d = 1e-3;
+        let x = simple_cubic(4, 12, d);
+        let radius = vec![0.5 * d; x.len()];
+        let area = 16.0 * d * d;
+        let eps = interior_void_fraction(&x, &radius, 2, 0.0, 12.0 * d, area);
+        assert!(
+            (eps - (1.0 - std::f64::consts::PI / 6.0)).abs() < 1e-12,
+            "{eps}"
+        );
+        // a bed of 4 layers is thinner than six diameters: the whole bed's mean, which for
+        // a whole number of lattice layers is the same
+        let x = simple_cubic(4, 4, d);
+        let eps = interior_void_fraction(&x, &radius[..x.len()], 2, 0.0, 4.0 * d, area);
+        assert!(
+            (eps - (1.0 - std::f64::consts::PI / 6.0)).abs() < 1e-12,
+            "{eps}"
+        );
+        // the interior leaves out what lies outside it: spheres added 1 d above the top
+        // layer's surface do not change it (the slab ends 2 d below the bed height)
+        let mut x = simple_cubic(4, 12, d);
+        x.push(Vec3::new(2.0 * d, 2.0 * d, 12.5 * d));
+        let radius = vec![0.5 * d; x.len()];
+        let eps = interior_void_fraction(&x, &radius, 2, 0.0, 12.0 * d, area);
+        assert!(
+            (eps - (1.0 - std::f64::consts::PI / 6.0)).abs() < 1e-12,
+            "{eps}"
+        );
+    }
 }

@@ -16,6 +16,7 @@
 //! - [`vibrated`]: the vibrated container and the diagnostics of vibrated beds
 //! - [`validation`]: validation cases with references, tolerances and sources
 
+pub mod bubbles;
 pub mod build;
 pub mod cfdem_run;
 pub mod checkpoint;

@@ -34,6 +34,8 @@ pub struct Check {
     /// the largest accepted |computed - reference| / |reference| (or absolute, see `absolute`)
     pub tolerance: f64,
     pub absolute: bool,
+    /// a lower bound: passes where computed >= reference (the error is the shortfall)
+    pub at_least: bool,
     pub source: String,
 }
 
@@ -51,7 +53,21 @@ impl Check {
             reference,
             tolerance,
             absolute: false,
+            at_least: false,
             source: source.into(),
+        }
+    }
+
+    /// computed >= minimum.
+    pub fn at_least(
+        quantity: impl Into<String>,
+        computed: f64,
+        minimum: f64,
+        source: &str,
+    ) -> Self {
+        Check {
+            at_least: true,
+            ..Check::absolute(quantity, computed, minimum, 0.0, source)
         }
     }
 
@@ -70,7 +86,9 @@ impl Check {
     }
 
     pub fn error(&self) -> f64 {
-        if self.absolute {
+        if self.at_least {
+            (self.reference - self.computed).max(0.0)
+        } else if self.absolute {
             (self.computed - self.reference).abs()
         } else {
             ((self.computed - self.reference) / self.reference).abs()

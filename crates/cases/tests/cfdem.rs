@@ -101,11 +101,16 @@ fn fluidization_ramp_gives_the_bed_weight_and_u_mf() {
     // examples/fluidized-bed-ramp.toml (1,600 glass spheres of 2 mm in air, the velocity
     // raised to 2.2 m/s, held 0.8 s, and lowered again over 1.2 s). Acceptance point 4: the
     // plateau (the mean over every gas step of the hold) within 3 % of the bed weight per
-    // area (measured -0.6 % and -1.8 % for seeds 2026 and 7), u_mf within 15 % of Wen & Yu
-    // (1966) (measured -9.8 % and -14.7 %). Beside it the bed's momentum balance over the
-    // hold: plateau + floor load - the rate of change of the particles' momentum per area
-    // = weight, within 1 % (measured 0.4-0.5 %), and u_mf within 25 % of Ergun (1952) at
-    // the settled voidage (measured -18 % and -22 %; not the 15 %, see docs/validation.md).
+    // area, u_mf within 15 % of Wen & Yu (1966) and of Ergun (1952) at the interior void
+    // fraction of the falling fixed-bed branch. Measured for seeds 2026 and 7 on two
+    // threads (this test: seed 2026, two threads on CI): plateau -0.6 % and -1.8 %, Wen-Yu
+    // -9.8 % and -14.7 %, Ergun -2.4 % and -7.0 %; on one thread -2.6 % and -2.7 %, -14.5 %
+    // and -12.3 %, -6.9 % and -7.2 % (the slugging bed's floor load over the hold, 3.3-3.7 %
+    // of the weight, sets the plateau's shortfall). Ergun at the settled bed's mean void
+    // fraction, which counts its loose floor and surface layers, is 18-22 % above u_mf:
+    // these layers carry little of the fixed bed's pressure drop. Beside it the bed's
+    // momentum balance over the hold: plateau + floor load - the rate of change of the
+    // particles' momentum per area = weight, within 1 % (measured 0.4-0.5 %).
     let s = granflow_cases::validation::hard::run_text(RAMP, &[], "ramp").expect("run");
     assert_eq!(s["status"], "completed", "{s}");
     let r = &s["results"];
@@ -121,7 +126,7 @@ fn fluidization_ramp_gives_the_bed_weight_and_u_mf() {
         "plateau {plateau} vs weight {weight}"
     );
     let u_mf = f("u_mf");
-    for (reference, tolerance) in [("u_mf_wen_yu", 0.15), ("u_mf_ergun", 0.25)] {
+    for (reference, tolerance) in [("u_mf_wen_yu", 0.15), ("u_mf_ergun", 0.15)] {
         let u = f(reference);
         assert!(
             (u_mf / u - 1.0).abs() < tolerance,
@@ -305,4 +310,64 @@ fn time_averages_are_written_from_average_from_on() {
     // one row per cell layer and cell across (6 x 6), plus the header
     assert_eq!(profiles.lines().count(), 37);
     assert!(out.join("average.vti").exists());
+}
+
+#[test]
+fn bubbles_are_tracked_and_restart_bit_for_bit() {
+    // the ramp's bed blown at a constant 2 m/s (about twice u_mf) from the start, bubbles
+    // tracked from t = 0 (gas.average_from): gas pockets form at the distributor and in the
+    // bed and burst at its surface within 0.1 s; a run restarted from its checkpoint at gas
+    // step 500 writes the same bubbles.csv, byte for byte, as the uninterrupted run
+    use granflow_cases::{Quiet, RunOptions, parse_case, run_case};
+    use std::sync::{Arc, atomic::AtomicBool};
+    let case = parse_case(
+        RAMP,
+        &set(&[
+            "run.duration=0.1",
+            "gas.ramp=[[0.0, 2.0], [1.0, 2.0]]",
+            "gas.average_from=0.0",
+            "output.every=50",
+            "output.checkpoint_every=500",
+        ]),
+    )
+    .expect("case");
+    let run = |out: &str, restart: Option<std::path::PathBuf>| {
+        let out =
+            std::env::temp_dir().join(format!("granflow-bubbles-{out}-{}", std::process::id()));
+        if restart.is_none() {
+            let _ = std::fs::remove_dir_all(&out);
+        }
+        let opts = RunOptions {
+            out: out.clone(),
+            restart,
+            stop: Arc::new(AtomicBool::new(false)),
+        };
+        let o = run_case(&case, std::path::Path::new("."), &opts, &mut Quiet).expect("run");
+        assert!(o.error.is_none(), "{:?}", o.error);
+        (out, o.summary)
+    };
+    let (out_a, a) = run("a", None);
+    let (out_c, _) = run("c", None);
+    let (_, c) = run("c", Some(out_c.join("checkpoint_0000000500.gfc")));
+    let r = &a["results"];
+    assert!(r["bubbles_formed"].as_u64().unwrap() > 0, "{r}");
+    assert!(r["bubbles_burst"].as_u64().unwrap() > 0, "{r}");
+    assert!(r["bubble_diameter_mean"].as_f64().unwrap() > 0.0, "{r}");
+    for key in [
+        "bubble_count_mean",
+        "bubble_diameter_mean",
+        "bubble_rise_velocity_mean",
+        "bubbles_formed",
+        "bubbles_burst",
+        "bubbles_collapsed",
+    ] {
+        assert_eq!(r[key], c["results"][key], "{key}: restart differs");
+    }
+    let read = |dir: &std::path::Path| {
+        std::fs::read_to_string(dir.join("bubbles.csv")).expect("bubbles.csv")
+    };
+    let (ba, bc) = (read(&out_a), read(&out_c));
+    // a row per 50 gas steps, and the last step's (the header first)
+    assert!(ba.lines().count() > 20, "{ba}");
+    assert_eq!(ba, bc, "bubbles.csv differs after the restart");
 }

@@ -22,7 +22,13 @@ fn render(v: &Validation, dir: &Path, md: &mut String) -> anyhow::Result<()> {
             c.computed,
             c.reference,
             c.error(),
-            if c.absolute { "" } else { " (rel.)" },
+            if c.at_least {
+                " (shortfall; at least the reference)"
+            } else if c.absolute {
+                ""
+            } else {
+                " (rel.)"
+            },
             c.tolerance,
             if c.passed() { "yes" } else { "**NO**" },
             c.source

@@ -130,7 +130,7 @@ pub const RAMP: &str = include_str!("../../../../examples/fluidized-bed-ramp.tom
 const SRC_ERGUN: &str = "Ergun (1952): -dP/dz = 150 mu phi^2 U / (eps^3 d^2) + 1.75 rho phi U^2 / (eps^3 d); issue #7, point 3: 5 %";
 const SRC_TERMINAL: &str = "the closure's single-particle limit, 3 pi mu d v F(0, Re) = (rho_p - rho_g) V g (Beetstra et al. 2007); issue #7, point 2: 2 %";
 const SRC_WEIGHT: &str = "force balance: above minimum fluidization the gas carries the bed, dp = (M - rho_g V) g / A; issue #7, point 4: 3 %";
-const SRC_UMF: &str = "Wen & Yu (1966) Re_mf = sqrt(33.7^2 + 0.0408 Ar) - 33.7; Ergun (1952) at the settled bed's void fraction; issue #7, point 4: 15 %";
+const SRC_UMF: &str = "Wen & Yu (1966) Re_mf = sqrt(33.7^2 + 0.0408 Ar) - 33.7; Ergun (1952) at the interior void fraction of the falling fixed-bed branch (the bed's floor and surface layers left out); issue #7, point 4: 15 %";
 const SRC_MOMENTUM: &str = "Newton's third law: the drag and pressure impulses the particles receive are those the gas loses; issue #7, point 1: round-off (1e-12 of sum m |v|)";
 
 /// Builds a CFD-DEM case from its text and overrides.
@@ -344,8 +344,12 @@ pub fn validate_fluidization() -> Result<Validation> {
         ));
     }
     v.notes.push(format!(
-        "settled bed void fraction {:.3}, at u_mf {:.3}; floor load during the hold {:.1} Pa, the particles' momentum change {:.1} Pa, plateau plus floor load: {:.1} Pa; particle-steps/s {:.3e}; gas {:.1} s, mapping {:.1} s, drag {:.1} s, DEM {:.1} s of {:.1} s",
+        "void fraction of the settled bed {:.3} (its interior {:.3}), of the falling fixed-bed branch's interior {:.3} (Ergun's estimate takes it; Ergun at the settled bed's {:.3}: {:.3} m/s), at u_mf {:.3}; floor load during the hold {:.1} Pa, the particles' momentum change {:.1} Pa, plateau plus floor load: {:.1} Pa; particle-steps/s {:.3e}; gas {:.1} s, mapping {:.1} s, drag {:.1} s, DEM {:.1} s of {:.1} s",
         num(r, "void_fraction_initial")?,
+        num(r, "void_fraction_interior_initial")?,
+        num(r, "void_fraction_fixed_branch")?,
+        num(r, "void_fraction_initial")?,
+        num(r, "u_mf_ergun_initial")?,
         num(r, "void_fraction_mf")?,
         num(r, "wall_load_plateau")?,
         rate,
@@ -379,18 +383,19 @@ pub fn validate_fluidization() -> Result<Validation> {
         }
     }
     let u_max = rising.iter().map(|p| p.0).fold(0.0, f64::max);
-    let eps = num(r, "void_fraction_initial")?;
     let h = num(r, "bed_height")?;
-    let ergun: Vec<(f64, f64)> = (0..=40)
-        .map(|i| {
-            let u = u_max * i as f64 / 40.0;
-            (
-                u,
-                (closure::ergun_pressure_gradient(1.0 - eps, 2e-3, 1.8e-5, 1.2, u) * h)
-                    .min(2.0 * weight),
-            )
-        })
-        .collect();
+    let ergun = |eps: f64| -> Vec<(f64, f64)> {
+        (0..=40)
+            .map(|i| {
+                let u = u_max * i as f64 / 40.0;
+                (
+                    u,
+                    (closure::ergun_pressure_gradient(1.0 - eps, 2e-3, 1.8e-5, 1.2, u) * h)
+                        .min(2.0 * weight),
+                )
+            })
+            .collect()
+    };
     v.plots.push(Plot {
         file: "fluidization_curve.png".into(),
         title: "Bed pressure drop against superficial velocity (rise, then fall)".into(),
@@ -413,8 +418,13 @@ pub fn validate_fluidization() -> Result<Validation> {
                 markers: false,
             },
             Curve {
-                label: "Ergun, settled bed".into(),
-                points: ergun,
+                label: "Ergun, the settled bed's mean void fraction".into(),
+                points: ergun(num(r, "void_fraction_initial")?),
+                markers: false,
+            },
+            Curve {
+                label: "Ergun, the falling fixed bed's interior".into(),
+                points: ergun(num(r, "void_fraction_fixed_branch")?),
                 markers: false,
             },
         ],
@@ -472,12 +482,57 @@ pub fn validate_bubbling() -> Result<Validation> {
         0.10,
         "force balance of the bed: the gas and the walls carry its weight; 10 %, as the pressure drop of this bubbling bed fluctuates by about 10 % (standard deviation) and 0.4 s holds a few bubble periods",
     ));
+    // bubbles over the averaging window (gas.average_from on): bubbles.csv and the results
+    let burst = num(r, "bubbles_burst")?;
+    v.checks.push(Check::at_least(
+        "bubbles that rose to the surface and burst (0.4 - 0.8 s)",
+        burst,
+        1.0,
+        "issue #7, point 5: the bed forms and bursts bubbles (cells of void fraction > 0.8, face-connected, tracked by overlap: crates/cases/src/bubbles.rs)",
+    ));
+    v.notes.push(format!(
+        "bubbles (void fraction > 0.8): {:.2} in the bed on average, mean equivalent diameter (circle of the bubble's area in the front plane) {:.1} mm, mean rise velocity {:.3} m/s, i.e. {:.2} sqrt(g d_b); {} formed, {} burst at the surface, {} collapsed inside the bed, over {} samples",
+        num(r, "bubble_count_mean")?,
+        num(r, "bubble_diameter_mean")? * 1e3,
+        num(r, "bubble_rise_velocity_mean")?,
+        num(r, "bubble_rise_velocity_mean")?
+            / (9.81 * num(r, "bubble_diameter_mean")?).max(1e-30).sqrt(),
+        num(r, "bubbles_formed")?,
+        burst,
+        num(r, "bubbles_collapsed")?,
+        num(r, "bubble_samples")?,
+    ));
     v.notes.push(format!(
         "pressure drop {mean:.0} Pa (weight {weight:.0} Pa), fluctuating by {spread:.0} Pa (standard deviation of {n} samples): the bed bubbles; average void fraction {:.3}; particle-steps/s {:.3e} ({} threads). No published experiment with numeric profiles for this bed was found to compare with (issue #7, point 5, is open).",
         num(r, "average_void_fraction")?,
         num(&s["timing"], "particle_steps_per_s")?,
         s["threads"],
     ));
+    let bubbles_csv = std::fs::read_to_string(out.join("bubbles.csv"))
+        .map_err(|e| Error::io(out.join("bubbles.csv").display(), e))?;
+    let counts: Vec<(f64, f64)> = bubbles_csv
+        .lines()
+        .skip(1)
+        .map(|l| {
+            l.split(',')
+                .filter_map(|x| x.parse().ok())
+                .collect::<Vec<f64>>()
+        })
+        .filter(|f| f.len() >= 4)
+        .map(|f| (f[1], f[2]))
+        .collect();
+    v.plots.push(Plot {
+        file: "bubbling_bubbles.png".into(),
+        title: "Bubbles in the bed (void fraction > 0.8) against time".into(),
+        x_label: "time (s)".into(),
+        y_label: "number of bubbles".into(),
+        curves: vec![Curve {
+            label: "granflow".into(),
+            points: counts,
+            markers: true,
+        }],
+        log_y: false,
+    });
     let text = std::fs::read_to_string(out.join("profiles.csv"))
         .map_err(|e| Error::io(out.join("profiles.csv").display(), e))?;
     let rows: Vec<Vec<f64>> = text
