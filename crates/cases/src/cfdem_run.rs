@@ -85,6 +85,14 @@ pub struct GasConfig {
     pub mapping: String,
     /// standard deviation of the Gaussian smoothing kernel, m (mapping = "kernel")
     pub kernel_width: Option<f64>,
+    /// the closure's solid fraction per particle: "cell" (of the cells around it, by the
+    /// mapping's weights) or "individual" (phi_i in a sphere about it, the lecture's
+    /// proposal; `granflow_couple::individual`)
+    #[serde(default = "default_solid_fraction")]
+    pub solid_fraction: String,
+    /// radius of the averaging sphere of `solid_fraction = "individual"`, m (default: three
+    /// mean particle radii)
+    pub individual_radius: Option<f64>,
     /// DEM steps per gas step (default: the gas step closest to 1e-4 s)
     pub substeps: Option<usize>,
     /// "upwind", "minmod" (default), "van-leer", "superbee", "mc", "central", "none"
@@ -126,6 +134,10 @@ pub struct GasConfig {
     /// void fraction above which a gas cell belongs to a bubble (see [`crate::bubbles`])
     #[serde(default = "default_bubble_threshold")]
     pub bubble_threshold: f64,
+}
+
+fn default_solid_fraction() -> String {
+    "cell".into()
 }
 
 fn default_bubble_threshold() -> f64 {
@@ -264,6 +276,14 @@ impl GasConfig {
         positive("gas.max_courant", self.max_courant)?;
         if let Some(t) = self.average_from {
             non_negative("gas.average_from", t)?;
+        }
+        one_of(
+            "gas.solid_fraction",
+            &self.solid_fraction,
+            &["cell", "individual"],
+        )?;
+        if let Some(r) = self.individual_radius {
+            positive("gas.individual_radius", r)?;
         }
         if !(self.bubble_threshold > 0.0 && self.bubble_threshold < 1.0) {
             return Err(Error::input(
@@ -417,6 +437,37 @@ pub fn build(case: &Case, case_dir: &std::path::Path) -> Result<CfdDemScenario> 
     let mut coupled = CfdDem::new(gas, dem, mapping, closure, substeps)?;
     coupled.fixed = gas_cfg.fixed_particles;
     coupled.eps_min = gas_cfg.min_void_fraction;
+    if gas_cfg.solid_fraction == "individual" && !coupled.dem.particles.is_empty() {
+        let p = &coupled.dem.particles;
+        let r_mean = p.radius.iter().sum::<f64>() / p.len() as f64;
+        let r_s = gas_cfg.individual_radius.unwrap_or(3.0 * r_mean);
+        let r_max = p.max_radius();
+        if r_s <= r_max {
+            return Err(Error::input(
+                "gas.individual_radius",
+                r_s,
+                format!(
+                    "the averaging sphere must be larger than the largest particle (radius {r_max:.3e} m)"
+                ),
+            ));
+        }
+        let length = coupled.dem.settings.domain.length();
+        for a in 0..3 {
+            if case.domain.periodic[a] && length[a] < 2.0 * (r_s + r_max) {
+                return Err(Error::input(
+                    "gas.individual_radius",
+                    r_s,
+                    format!(
+                        "the periodic length along {} ({:.3e} m) is under twice the averaging sphere's reach ({:.3e} m): its images would overlap",
+                        ["x", "y", "z"][a],
+                        length[a],
+                        r_s + r_max
+                    ),
+                ));
+            }
+        }
+        coupled.individual_radius = Some(r_s);
+    }
     let mu = gas_cfg.dynamic_viscosity;
     let p = &coupled.dem.particles;
     let mut notes = notes;
@@ -439,6 +490,9 @@ pub fn build(case: &Case, case_dir: &std::path::Path) -> Result<CfdDemScenario> 
         derived.insert("archimedes_number".into(), ar);
         derived.insert("density_ratio".into(), rho_p / rho_g);
         derived.insert("cell_over_diameter".into(), h_min / d);
+        if let Some(r_s) = coupled.individual_radius {
+            derived.insert("individual_radius_over_diameter".into(), r_s / d);
+        }
         derived.insert("terminal_velocity".into(), v_t);
         derived.insert("terminal_reynolds_number".into(), rho_g * d * v_t / mu);
         derived.insert("stokes_relaxation_time".into(), rho_p * d * d / (18.0 * mu));
@@ -866,6 +920,9 @@ struct DriverState {
     hold: HoldAverage,
     #[serde(default)]
     bubbles: Option<crate::bubbles::BubbleTracker>,
+    /// the same average as `hold` over every gas step from `gas.average_from` on
+    #[serde(default)]
+    window: HoldAverage,
 }
 
 /// Time averages over the hold at the top of a ramp (every gas step whose superficial
@@ -1239,12 +1296,23 @@ pub fn run_cfdem_case(
         let inflow = gas_cfg.inflow_at(coupled.gas.time);
         let in_hold = ramp_top > 0.0 && inflow >= 0.98 * ramp_top;
         let row = step % every == 0 || step == total;
-        if in_hold || row {
+        let in_window = flow_axis.is_some()
+            && gas_cfg
+                .average_from
+                .is_some_and(|t| coupled.gas.time >= t - 0.5 * dt);
+        if in_hold || in_window || row {
             let s = bed_state(&coupled, flow_axis, inflow);
-            if in_hold && let Some((a, bottom)) = flow_axis {
+            if let Some((a, bottom)) = flow_axis
+                && (in_hold || in_window)
+            {
                 let sign = if bottom == 0 { 1.0 } else { -1.0 };
                 let (_, mp) = coupled.momentum();
-                state.hold.add(&s, coupled.gas.time, sign * mp[a]);
+                if in_hold {
+                    state.hold.add(&s, coupled.gas.time, sign * mp[a]);
+                }
+                if in_window {
+                    state.window.add(&s, coupled.gas.time, sign * mp[a]);
+                }
             }
             if row {
                 state.samples.push(s);
@@ -1406,6 +1474,28 @@ pub fn run_cfdem_case(
             "average_void_fraction".into(),
             json!(eps.iter().sum::<f64>() / eps.len() as f64),
         );
+    }
+    if state.window.steps > 0
+        && let Some((a, _)) = flow_axis
+    {
+        // the bed's momentum balance over the averaging window, every gas step: Pa
+        let w = &state.window;
+        let n = w.steps as f64;
+        let grid = coupled.gas.grid();
+        let area: f64 = (0..3)
+            .filter(|&b| b != a)
+            .map(|b| grid.spacing[b] * grid.cells[b] as f64)
+            .product();
+        r.insert("pressure_drop_average".into(), json!(w.pressure_drop / n));
+        r.insert("wall_load_average".into(), json!(w.wall_load / n));
+        if let (Some((t0, p0)), Some((t1, p1))) = (w.start, w.end)
+            && t1 > t0
+        {
+            r.insert(
+                "momentum_rate_average".into(),
+                json!((p1 - p0) / (t1 - t0) / area),
+            );
+        }
     }
     if let Some(b) = &state.bubbles {
         r.insert("bubble_samples".into(), json!(b.samples));

@@ -329,12 +329,36 @@ pub fn run_drag_case(
         let (cell, ind) = compare(
             closure, r.re, &r.centres, s.diameter, r.side, &f_dns, 3.0, 96,
         );
+        // the sphere-averaged phi_i CFD-DEM can use (gas.solid_fraction = "individual",
+        // the averaging sphere of three radii)
+        let domain = granflow_core::Domain::new(
+            granflow_core::Vec3::ZERO,
+            granflow_core::Vec3::splat(r.side),
+            [true; 3],
+        );
+        let x: Vec<granflow_core::Vec3> = r
+            .centres
+            .iter()
+            .map(|c| granflow_core::Vec3::from_array(*c))
+            .collect();
+        let radius = vec![0.5 * s.diameter; x.len()];
+        let mut phi_s = vec![0.0; x.len()];
+        granflow_couple::individual::individual_solid_fraction(
+            &domain,
+            &x,
+            &radius,
+            1.5 * s.diameter,
+            &mut phi_s,
+        );
+        let sphere = granflow_couple::compare::compare_with(closure, r.re, &phi_s, &f_dns);
         json!({
             "closure": closure.name(),
             "cell_mean_deviation": cell.mean_deviation,
             "cell_over_25_percent": cell.over_25_percent,
             "individual_mean_deviation": ind.mean_deviation,
             "individual_over_25_percent": ind.over_25_percent,
+            "sphere_mean_deviation": sphere.mean_deviation,
+            "sphere_over_25_percent": sphere.over_25_percent,
         })
     } else {
         serde_json::Value::Null

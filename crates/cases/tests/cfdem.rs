@@ -3,7 +3,7 @@
 //! `granflow_cases::validation::cfdem`, shared with `granflow validate cfdem fluidization`.
 
 use granflow_cases::validation::cfdem::{
-    PERIODIC, RAMP, build, fixed_bed, momentum_drift, settling,
+    PERIODIC, RAMP, build, fixed_bed, momentum_drift, momentum_drift_with, settling, settling_with,
 };
 use granflow_core::Error;
 
@@ -370,4 +370,34 @@ fn bubbles_are_tracked_and_restart_bit_for_bit() {
     // a row per 50 gas steps, and the last step's (the header first)
     assert!(ba.lines().count() > 20, "{ba}");
     assert_eq!(ba, bc, "bubbles.csv differs after the restart");
+}
+
+#[test]
+fn individual_solid_fractions_keep_momentum_and_the_single_particle_limit() {
+    // gas.solid_fraction = "individual" (each particle's phi_i in a sphere of three radii
+    // about it, granflow_couple::individual): the exchange still conserves momentum to
+    // round-off (point 1), and a lone sphere, phi_i = 0, settles at the closure's
+    // single-particle terminal velocity within 2 % (point 2)
+    let individual = set(&["gas.solid_fraction=\"individual\""]);
+    let (moved, drift, scale) = momentum_drift_with(&individual, 100).expect("run");
+    assert!(moved > 1e-5 * scale, "no exchange ({moved:e})");
+    assert!(drift < 1e-12 * scale, "drift {drift:e} of {scale:e}");
+    let (trace, v_t) = settling_with(&individual, 0.25).expect("run");
+    let v_end = trace.last().unwrap().1;
+    assert!(
+        (v_end / v_t - 1.0).abs() < 0.02,
+        "terminal velocity {v_end} vs {v_t}"
+    );
+    // a radius no larger than the particle is refused, naming the key
+    match build(
+        PERIODIC,
+        &set(&[
+            "gas.solid_fraction=\"individual\"",
+            "gas.individual_radius=1e-5",
+        ]),
+    ) {
+        Err(Error::Input { key, .. }) => assert_eq!(key, "gas.individual_radius"),
+        Err(e) => panic!("wrong error {e}"),
+        Ok(_) => panic!("accepted an averaging sphere smaller than the particles"),
+    }
 }

@@ -61,6 +61,21 @@ pub fn compare(
     )
 }
 
+/// The closure's deviations from the resolved forces with a given solid fraction per
+/// particle (such as the sphere-averaged phi_i of [`crate::individual`]).
+pub fn compare_with(closure: &dyn DragClosure, re: f64, phi: &[f64], f_dns: &[f64]) -> Comparison {
+    let n = phi.len();
+    let model: Vec<f64> = phi.iter().map(|&p| closure.drag(p, re)).collect();
+    let total: f64 = f_dns.iter().sum();
+    Comparison {
+        mean_deviation: (model.iter().sum::<f64>() - total) / total,
+        over_25_percent: (0..n)
+            .filter(|&p| (model[p] - f_dns[p]).abs() > 0.25 * f_dns[p].abs())
+            .count() as f64
+            / n.max(1) as f64,
+    }
+}
+
 /// (solid fraction of each grid cell, individual solid fraction of each particle).
 pub fn solid_fractions(
     centres: &[[f64; 3]],

@@ -27,6 +27,7 @@ pub mod closure;
 pub mod compare;
 pub mod drag;
 pub mod ibm;
+pub mod individual;
 pub mod kernel;
 pub mod mapping;
 pub mod pair;

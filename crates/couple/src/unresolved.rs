@@ -16,7 +16,9 @@
 //! 1. map the particles at x^n: weights on the cells and on each velocity component's faces,
 //!    phi and eps = 1 - phi there (eps on a fixed boundary face, such as the distributor, is 1;
 //!    weights that fall on a fixed face go to the first solved face inside);
-//! 2. gamma_a from u^n interpolated to the particle and v^n; beta_f and s_f;
+//! 2. gamma_a from u^n interpolated to the particle and v^n, with phi_a the solid fraction of
+//!    the cells around the particle or, with `individual_radius`, its individual phi_i
+//!    ([`crate::individual`], the lecture's proposal); beta_f and s_f;
 //! 3. the gas step with the drag implicit in u (stable for dense beds of fine powders);
 //! 4. each particle's fluid force from u^n+1 and grad P^n+1, held fixed over the n DEM
 //!    sub-steps (drag and pressure force -V grad P with the weights of step 2, those on
@@ -126,6 +128,10 @@ pub struct CfdDem {
     pub fixed: bool,
     /// smallest void fraction the gas sees (denser cells are clamped and counted)
     pub eps_min: f64,
+    /// the closure's solid fraction per particle: None, that of the cells around it (by the
+    /// mapping's weights); Some(R), the individual phi_i in a sphere of radius R (m) about
+    /// it ([`crate::individual`])
+    pub individual_radius: Option<f64>,
     pub timers: CouplingTimers,
     pub stats: MappingStats,
     /// what the last gas step did
@@ -178,6 +184,7 @@ impl CfdDem {
             closure,
             substeps,
             fixed: false,
+            individual_radius: None,
             eps_min: 0.05,
             timers: CouplingTimers::default(),
             stats: MappingStats::default(),
@@ -252,6 +259,20 @@ impl CfdDem {
         }
         self.mapping
             .gather(&self.cell_weights, &self.field, &mut self.phi_particle);
+        if let Some(radius_s) = self.individual_radius {
+            let p = &self.dem.particles;
+            crate::individual::individual_solid_fraction(
+                &self.dem.settings.domain,
+                &p.position,
+                &p.radius,
+                radius_s,
+                &mut self.phi_particle,
+            );
+            let phi_max = 1.0 - eps_min;
+            self.phi_particle
+                .iter_mut()
+                .for_each(|phi| *phi = phi.min(phi_max));
+        }
         // faces: the void fraction of each face's own control volume (half cells on the
         // boundary faces), then the weights on fixed faces move inside for the exchange
         for a in 0..dim {

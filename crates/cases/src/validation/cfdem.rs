@@ -146,7 +146,12 @@ pub fn momentum_drift(mapping: &str, steps: usize) -> Result<(f64, f64, f64)> {
     if mapping == "kernel" {
         set.push("gas.kernel_width=8e-4".into());
     }
-    let mut s = build(PERIODIC, &set)?;
+    momentum_drift_with(&set, steps)
+}
+
+/// [`momentum_drift`] with the case's overrides given whole.
+pub fn momentum_drift_with(set: &[String], steps: usize) -> Result<(f64, f64, f64)> {
+    let mut s = build(PERIODIC, set)?;
     let c = &mut s.coupled;
     let (g0, p0) = c.momentum();
     let scale: f64 = c
@@ -166,7 +171,12 @@ pub fn momentum_drift(mapping: &str, steps: usize) -> Result<(f64, f64, f64)> {
 
 /// The settling sphere: (time, downward speed) samples and the closure's terminal velocity.
 pub fn settling(until: f64) -> Result<(Vec<(f64, f64)>, f64)> {
-    let mut s = build(SETTLE, &[])?;
+    settling_with(&[], until)
+}
+
+/// [`settling`] with overrides of the case.
+pub fn settling_with(set: &[String], until: f64) -> Result<(Vec<(f64, f64)>, f64)> {
+    let mut s = build(SETTLE, set)?;
     let c = &mut s.coupled;
     let p = &c.dem.particles;
     let d = 2.0 * p.radius[0];
@@ -460,28 +470,43 @@ pub fn validate_bubbling() -> Result<Validation> {
     let out = std::env::temp_dir().join(format!("granflow-hs-bubbling-{}", std::process::id()));
     let r = &s["results"];
     let weight = num(r, "bed_weight_per_area")?;
-    // the momentum balance over the averaging window, from series.csv
-    let series = std::fs::read_to_string(out.join("series.csv"))
-        .map_err(|e| Error::io(out.join("series.csv").display(), e))?;
-    let area = 0.015 * 0.15;
-    let (mut dp, mut load, mut n) = (Vec::new(), 0.0, 0);
-    for line in series.lines().skip(1) {
-        let f: Vec<f64> = line.split(',').filter_map(|x| x.parse().ok()).collect();
-        if f.len() >= 17 && f[1] >= 0.4 {
-            dp.push(f[3]);
-            load += f[16] / area;
-            n += 1;
-        }
-    }
-    let mean = dp.iter().sum::<f64>() / n.max(1) as f64;
-    let spread = (dp.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n.max(1) as f64).sqrt();
+    // the bed's momentum balance over the averaging window, every gas step averaged
+    let (dp, load) = (
+        num(r, "pressure_drop_average")?,
+        num(r, "wall_load_average")?,
+    );
+    let rate = num(r, "momentum_rate_average")?;
     v.checks.push(Check::relative(
-        "time-averaged pressure drop plus wall load (0.4 - 0.8 s), Pa",
-        mean + load / n.max(1) as f64,
+        "time-averaged pressure drop plus wall load less the particles' momentum change per area and time (0.4 - 0.8 s, every gas step), Pa",
+        dp + load - rate,
+        weight,
+        0.01,
+        "momentum balance of the particles over the window: gas pressure drop and walls carry the weight and change the bed's momentum",
+    ));
+    v.checks.push(Check::relative(
+        "time-averaged pressure drop plus wall load (0.4 - 0.8 s, every gas step), Pa",
+        dp + load,
         weight,
         0.10,
-        "force balance of the bed: the gas and the walls carry its weight; 10 %, as the pressure drop of this bubbling bed fluctuates by about 10 % (standard deviation) and 0.4 s holds a few bubble periods",
+        "force balance of the bed: the gas and the walls carry its weight; 10 %, as the bed's momentum changes over a window of a few bubble periods",
     ));
+    // the pressure drop's fluctuation, from the rows of series.csv
+    let series = std::fs::read_to_string(out.join("series.csv"))
+        .map_err(|e| Error::io(out.join("series.csv").display(), e))?;
+    let rows: Vec<f64> = series
+        .lines()
+        .skip(1)
+        .map(|l| {
+            l.split(',')
+                .filter_map(|x| x.parse().ok())
+                .collect::<Vec<f64>>()
+        })
+        .filter(|f| f.len() >= 17 && f[1] >= 0.4)
+        .map(|f| f[3])
+        .collect();
+    let n = rows.len();
+    let mean = rows.iter().sum::<f64>() / n.max(1) as f64;
+    let spread = (rows.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n.max(1) as f64).sqrt();
     // bubbles over the averaging window (gas.average_from on): bubbles.csv and the results
     let burst = num(r, "bubbles_burst")?;
     v.checks.push(Check::at_least(
@@ -503,7 +528,7 @@ pub fn validate_bubbling() -> Result<Validation> {
         num(r, "bubble_samples")?,
     ));
     v.notes.push(format!(
-        "pressure drop {mean:.0} Pa (weight {weight:.0} Pa), fluctuating by {spread:.0} Pa (standard deviation of {n} samples): the bed bubbles; average void fraction {:.3}; particle-steps/s {:.3e} ({} threads). No published experiment with numeric profiles for this bed was found to compare with (issue #7, point 5, is open).",
+        "pressure drop {dp:.0} Pa averaged over every gas step (weight {weight:.0} Pa), wall load {load:.1} Pa, the particles' momentum change {rate:.1} Pa; the rows' pressure drop fluctuates by {spread:.0} Pa (standard deviation of {n} samples): the bed bubbles; average void fraction {:.3}; particle-steps/s {:.3e} ({} threads). No published experiment with numeric profiles for this bed was found to compare with (issue #7, point 5, is open).",
         num(r, "average_void_fraction")?,
         num(&s["timing"], "particle_steps_per_s")?,
         s["threads"],

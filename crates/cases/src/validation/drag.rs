@@ -53,12 +53,14 @@ fn run_or_note(v: &mut Validation, set: &[String], name: &str) -> f64 {
             if c.is_object() {
                 let pct = |k: &str| 100.0 * c[k].as_f64().unwrap_or(f64::NAN);
                 v.notes.push(format!(
-                    "{name}: DEM against DNS with {}: grid-cell phi (3 d cells) mean {:+.1} %, {:.0} % of the particles off by more than 25 %; individual (Voronoi) phi_i mean {:+.1} %, {:.0} % off by more than 25 %",
+                    "{name}: DEM against DNS with {}: grid-cell phi (3 d cells) mean {:+.1} %, {:.0} % of the particles off by more than 25 %; individual (Voronoi) phi_i mean {:+.1} %, {:.0} % off by more than 25 %; individual (sphere of 3 r, CFD-DEM's gas.solid_fraction = \"individual\") phi_i mean {:+.1} %, {:.0} % off by more than 25 %",
                     c["closure"].as_str().unwrap_or("?"),
                     pct("cell_mean_deviation"),
                     pct("cell_over_25_percent"),
                     pct("individual_mean_deviation"),
                     pct("individual_over_25_percent"),
+                    pct("sphere_mean_deviation"),
+                    pct("sphere_over_25_percent"),
                 ));
             }
             f
