@@ -20,7 +20,10 @@
 //! a grid cell would give it V_p / V_cell), and for centres placed at random (a Poisson
 //! field, overlaps allowed) the mean of phi_i is phi exactly, as the others lie independently
 //! of particle i (tested; in a simple cubic lattice at phi = pi / 6, R = 3 r, phi_i is 1.5 %
-//! low). Unlike a Voronoi cell (the measure of `crate::compare`) it needs only the
+//! low). Spheres that do not overlap keep their neighbours' centres at least 2 r away, so
+//! in dilute random arrays phi_i reads low: its mean over random arrays of 54 spheres
+//! (`granflow validate drag-study`'s, R = 3 r) is 0.073, 0.170, 0.279, 0.379 and 0.477 at
+//! phi = 0.1 to 0.5 (-27 % to -5 %). Unlike a Voronoi cell (the measure of `crate::compare`) it needs only the
 //! neighbours within R + r, found on a cell list, so it costs about as much as the mapping.
 
 use granflow_core::{Domain, Vec3};
