@@ -12,6 +12,7 @@
 //! inflow_velocity = 1.0         # superficial gas velocity through the distributor, m/s
 //! ramp = [[0.0, 0.0], [1.0, 2.0], [2.0, 0.0]]   # or (time s, velocity m/s), piecewise linear
 //! ```
+//! A `[gas.jet]` (lo, hi, velocity) blows a jet through the distributor faces in its box.
 //! The distributor is the face gravity points at, the pressure outlet (`gas.pressure`, Pa)
 //! the opposite one (`gas.outlet = false` closes the box); the other faces are periodic where
 //! the domain is and walls (`gas.side_walls`, "no-slip" or "free-slip") elsewhere.
@@ -45,7 +46,7 @@ use granflow_couple::mapping::MappingKind;
 use granflow_couple::unresolved::{CfdDem, Closure};
 use granflow_fluid::Grid;
 use granflow_fluid::cfd::Convection;
-use granflow_fluid::cfd::averaged::{AveragedGas, GasSettings};
+use granflow_fluid::cfd::averaged::{AveragedGas, GasSettings, InflowProfile};
 use granflow_fluid::cfd::boundary::Boundary;
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value, json};
@@ -131,9 +132,66 @@ pub struct GasConfig {
     /// over every gas step: `average.vti` and `profiles.csv` at the end; in a bed with a
     /// distributor also the bubble statistics (`bubbles.csv`)
     pub average_from: Option<f64>,
+    /// a jet through part of the distributor: its box (the flow axis's coordinates ignored)
+    /// and superficial velocity; the rest of the distributor blows `inflow_velocity` / `ramp`
+    pub jet: Option<JetConfig>,
     /// void fraction above which a gas cell belongs to a bubble (see [`crate::bubbles`])
     #[serde(default = "default_bubble_threshold")]
     pub bubble_threshold: f64,
+}
+
+/// `[gas.jet]`: the distributor faces whose centres lie in [lo, hi] (along the two axes
+/// across the flow) blow `velocity` (m/s, superficial, into the bed).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JetConfig {
+    /// m
+    pub lo: [f64; 3],
+    /// m
+    pub hi: [f64; 3],
+    /// m/s
+    pub velocity: f64,
+}
+
+/// The distributor's normal velocity per face with a jet: `jet.velocity` on the faces whose
+/// centres lie in the jet's box, the background `u` (m/s) elsewhere, signed into the bed.
+/// None without a jet or a distributor; an error where the box holds no face.
+fn jet_profile(
+    gas_cfg: &GasConfig,
+    grid: &Grid,
+    flow_axis: Option<(usize, usize)>,
+    u: f64,
+) -> Result<Option<InflowProfile>> {
+    let (Some(jet), Some((a, bottom))) = (&gas_cfg.jet, flow_axis) else {
+        return Ok(None);
+    };
+    let sign = if bottom == 0 { 1.0 } else { -1.0 };
+    let others: Vec<usize> = (0..3).filter(|&b| b != a).collect();
+    let n = grid.cells;
+    let centre = |b: usize, i: usize| grid.origin[b] + (i as f64 + 0.5) * grid.spacing[b];
+    let mut inside = 0;
+    let mut velocity = Vec::with_capacity(n[others[0]] * n[others[1]]);
+    for j in 0..n[others[1]] {
+        for i in 0..n[others[0]] {
+            let hit = [(others[0], i), (others[1], j)]
+                .iter()
+                .all(|&(b, k)| (jet.lo[b]..=jet.hi[b]).contains(&centre(b, k)));
+            inside += usize::from(hit);
+            velocity.push(sign * if hit { jet.velocity } else { u });
+        }
+    }
+    if inside == 0 {
+        return Err(Error::input(
+            "gas.jet",
+            format!("lo = {:?}, hi = {:?}", jet.lo, jet.hi),
+            "the jet's box holds no distributor face centre (widen it to at least one gas cell)",
+        ));
+    }
+    Ok(Some(InflowProfile {
+        axis: a,
+        side: bottom,
+        velocity,
+    }))
 }
 
 fn default_solid_fraction() -> String {
@@ -282,6 +340,18 @@ impl GasConfig {
             &self.solid_fraction,
             &["cell", "individual"],
         )?;
+        if let Some(jet) = &self.jet {
+            non_negative("gas.jet.velocity", jet.velocity)?;
+            if (0..3)
+                .any(|a| jet.lo[a] > jet.hi[a] || !jet.lo[a].is_finite() || !jet.hi[a].is_finite())
+            {
+                return Err(Error::input(
+                    "gas.jet",
+                    format!("lo = {:?}, hi = {:?}", jet.lo, jet.hi),
+                    "finite corners with lo not above hi on any axis",
+                ));
+            }
+        }
         if let Some(r) = self.individual_radius {
             positive("gas.individual_radius", r)?;
         }
@@ -415,6 +485,14 @@ pub fn build(case: &Case, case_dir: &std::path::Path) -> Result<CfdDemScenario> 
     };
     let mut gas = AveragedGas::new(settings)?;
     gas.set_hydrostatic(gas_cfg.pressure);
+    if gas_cfg.jet.is_some() && flow_axis.is_none() {
+        return Err(Error::input(
+            "gas.jet",
+            "(set)",
+            "a jet needs a distributor: gravity along a non-periodic axis",
+        ));
+    }
+    gas.inflow_profile = jet_profile(gas_cfg, &grid, flow_axis, gas_cfg.inflow_at(0.0))?;
     let kind = MappingKind::from_name(&gas_cfg.mapping, gas_cfg.kernel_width)?;
     let mapping = Mapping::new(grid, case.domain.periodic, kind)?;
     let dt_dem = dem.settings.dt;
@@ -1221,6 +1299,8 @@ pub fn run_cfdem_case(
             let mut v = [0.0; 3];
             v[a] = if bottom == 0 { u } else { -u };
             coupled.gas.settings.boundaries[a][bottom] = Boundary::Inflow { velocity: v };
+            let grid = *coupled.gas.grid();
+            coupled.gas.inflow_profile = jet_profile(&gas_cfg, &grid, flow_axis, u)?;
         }
         let stepped = coupled.step();
         state.loop_s += t0.elapsed().as_secs_f64();

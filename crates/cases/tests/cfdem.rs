@@ -401,3 +401,70 @@ fn individual_solid_fractions_keep_momentum_and_the_single_particle_limit() {
         Ok(_) => panic!("accepted an averaging sphere smaller than the particles"),
     }
 }
+
+#[test]
+fn a_jet_blows_through_its_part_of_the_distributor_and_the_gas_keeps_its_mass() {
+    // gas.jet: the distributor faces under x in [12, 20] mm (2 of 8 cells) blow 6 m/s, the
+    // rest 0.5 m/s, into the ramp's bed held fixed (gas.fixed_particles: eps does not
+    // change), so the incompressible gas leaves through the outlet what the distributor
+    // lets in, to the pressure solve's tolerance (1e-9 of the inflow here); above the jet
+    // the gas rises faster than beside it
+    let mut s = build(
+        RAMP,
+        &set(&[
+            "gas.ramp=[]",
+            "gas.inflow_velocity=0.5",
+            "gas.fixed_particles=true",
+            "gas.jet={lo = [0.012, 0.0, 0.0], hi = [0.020, 0.016, 0.0], velocity = 6.0}",
+        ]),
+    )
+    .expect("build");
+    let c = &mut s.coupled;
+    for _ in 0..50 {
+        c.step().expect("step");
+    }
+    let grid = *c.gas.grid();
+    let [nx, ny, nz] = grid.cells;
+    let area = grid.spacing[0] * grid.spacing[1];
+    let lay = c.gas.lay;
+    let flux = |k: isize| -> f64 {
+        let mut f = 0.0;
+        for j in 0..ny as isize {
+            for i in 0..nx as isize {
+                let at = lay.at(i, j, k);
+                f += c.gas.eps_face[2][at] * c.gas.u[2][at] * area;
+            }
+        }
+        f
+    };
+    let inflow = (0.5 * 6.0 + 6.0 * 2.0) / 8.0 * area * (nx * ny) as f64;
+    assert!(
+        (flux(0) / inflow - 1.0).abs() < 1e-12,
+        "{} vs {inflow}",
+        flux(0)
+    );
+    let out = flux(nz as isize);
+    assert!(
+        (out / inflow - 1.0).abs() < 1e-6,
+        "outflow {out} vs inflow {inflow}"
+    );
+    // superficial velocity on the faces 4 mm up (inside the bed), over the jet and beside it
+    let at = |i: isize| lay.at(i, 0, 1);
+    let (jet, side) = (
+        c.gas.eps_face[2][at(3)] * c.gas.u[2][at(3)],
+        c.gas.eps_face[2][at(0)] * c.gas.u[2][at(0)],
+    );
+    assert!(
+        jet > 2.0 * side,
+        "over the jet {jet} m/s, beside it {side} m/s"
+    );
+    // a box that holds no distributor face is refused, naming the key
+    match build(
+        RAMP,
+        &set(&["gas.jet={lo = [0.0101, 0.0, 0.0], hi = [0.0102, 0.016, 0.0], velocity = 6.0}"]),
+    ) {
+        Err(Error::Input { key, .. }) => assert_eq!(key, "gas.jet"),
+        Err(e) => panic!("wrong error {e}"),
+        Ok(_) => panic!("accepted a jet between face centres"),
+    }
+}

@@ -107,6 +107,19 @@ pub struct AveragedGas {
     pub poisson_seconds: f64,
     /// wall time in the momentum prediction, s
     pub momentum_seconds: f64,
+    /// a normal velocity per face of one inflow boundary (a jet through part of a
+    /// distributor) in place of that boundary's uniform one
+    pub inflow_profile: Option<InflowProfile>,
+}
+
+/// The normal velocity on each face of an inflow boundary, m/s (positive along the axis).
+#[derive(Debug, Clone, PartialEq)]
+pub struct InflowProfile {
+    pub axis: usize,
+    /// 0: the low side, 1: the high side
+    pub side: usize,
+    /// per boundary face, over the other two axes' cells (the lower-numbered axis fastest)
+    pub velocity: Vec<f64>,
 }
 
 impl AveragedGas {
@@ -160,6 +173,7 @@ impl AveragedGas {
             time: 0.0,
             steps: 0,
             face_speed: [0.0; 3],
+            inflow_profile: None,
             poisson_seconds: 0.0,
             momentum_seconds: 0.0,
         };
@@ -244,6 +258,22 @@ impl AveragedGas {
                 fill_velocity_ghosts(&self.lay, a, comp, &self.settings.boundaries[a], uc);
             }
         }
+        if let Some(profile) = &self.inflow_profile {
+            let a = profile.axis;
+            let n = self.settings.grid.cells;
+            let face = if profile.side == 0 { 0 } else { n[a] as isize };
+            let others: Vec<usize> = (0..3).filter(|&b| b != a).collect();
+            for j in 0..n[others[1]] {
+                for i in 0..n[others[0]] {
+                    let mut idx = [0isize; 3];
+                    idx[a] = face;
+                    idx[others[0]] = i as isize;
+                    idx[others[1]] = j as isize;
+                    u[a][self.lay.at(idx[0], idx[1], idx[2])] =
+                        profile.velocity[i + n[others[0]] * j];
+                }
+            }
+        }
     }
 
     fn fill_pressure(&mut self) {
@@ -301,6 +331,9 @@ impl AveragedGas {
                 for b in side {
                     s = s.max(b.face_velocity()[a].abs());
                 }
+            }
+            if let Some(p) = self.inflow_profile.as_ref().filter(|p| p.axis == a) {
+                s = p.velocity.iter().fold(s, |m, v| m.max(v.abs()));
             }
             rate += s / grid.spacing[a];
             diffusion += 2.0 * self.settings.viscosity / (grid.spacing[a] * grid.spacing[a]);
