@@ -446,8 +446,8 @@ pub fn validate_fluidization() -> Result<Validation> {
 /// The Goldschmidt bed (examples/fluidized-bed-goldschmidt.toml).
 pub const GOLDSCHMIDT: &str = include_str!("../../../../examples/fluidized-bed-goldschmidt.toml");
 
-/// Point 5 in part: the pseudo-2-D bubbling bed of 24,750 spheres, 0.8 s with the averages
-/// over its last 0.4 s: the time-averaged solid fraction as a picture and across the bed at
+/// Point 5 in part: the pseudo-2-D bubbling bed of 24,750 spheres, 1.2 s with the averages
+/// and the bubbles over its last 0.6 s (the start-up's first eruption and collapse left out): the time-averaged solid fraction as a picture and across the bed at
 /// two heights, the particles' vertical velocity there, and the bed's momentum balance. No
 /// published experiment with numbers was found to put beside it (see
 /// crates/cases/data/README-fluidized-bed-profiles.md).
@@ -458,8 +458,8 @@ pub fn validate_bubbling() -> Result<Validation> {
         ..Default::default()
     };
     let set: Vec<String> = [
-        "run.duration=0.8",
-        "gas.average_from=0.4",
+        "run.duration=1.2",
+        "gas.average_from=0.6",
         "output.every=100",
         "output.vtk=false",
     ]
@@ -477,14 +477,14 @@ pub fn validate_bubbling() -> Result<Validation> {
     );
     let rate = num(r, "momentum_rate_average")?;
     v.checks.push(Check::relative(
-        "time-averaged pressure drop plus wall load less the particles' momentum change per area and time (0.4 - 0.8 s, every gas step), Pa",
+        "time-averaged pressure drop plus wall load less the particles' momentum change per area and time (0.6 - 1.2 s, every gas step), Pa",
         dp + load - rate,
         weight,
         0.01,
         "momentum balance of the particles over the window: gas pressure drop and walls carry the weight and change the bed's momentum",
     ));
     v.checks.push(Check::relative(
-        "time-averaged pressure drop plus wall load (0.4 - 0.8 s, every gas step), Pa",
+        "time-averaged pressure drop plus wall load (0.6 - 1.2 s, every gas step), Pa",
         dp + load,
         weight,
         0.10,
@@ -501,7 +501,7 @@ pub fn validate_bubbling() -> Result<Validation> {
                 .filter_map(|x| x.parse().ok())
                 .collect::<Vec<f64>>()
         })
-        .filter(|f| f.len() >= 17 && f[1] >= 0.4)
+        .filter(|f| f.len() >= 17 && f[1] >= 0.6)
         .map(|f| f[3])
         .collect();
     let n = rows.len();
@@ -510,7 +510,7 @@ pub fn validate_bubbling() -> Result<Validation> {
     // bubbles over the averaging window (gas.average_from on): bubbles.csv and the results
     let burst = num(r, "bubbles_burst")?;
     v.checks.push(Check::at_least(
-        "bubbles that rose to the surface and burst (0.4 - 0.8 s)",
+        "bubbles that rose to the surface and burst (0.6 - 1.2 s)",
         burst,
         1.0,
         "issue #7, point 5: the bed forms and bursts bubbles (cells of void fraction > 0.8, face-connected, tracked by overlap: crates/cases/src/bubbles.rs)",
@@ -575,7 +575,7 @@ pub fn validate_bubbling() -> Result<Validation> {
     }
     v.pictures.push(super::Picture {
         file: "bubbling_solid_fraction.png".into(),
-        title: "Time-averaged solid fraction, 0.4 - 0.8 s (depth-averaged)".into(),
+        title: "Time-averaged solid fraction, 0.6 - 1.2 s (depth-averaged)".into(),
         x_label: "y (m)".into(),
         y_label: "z (m)".into(),
         value_label: "solid fraction".into(),
