@@ -407,7 +407,7 @@ fn a_jet_blows_through_its_part_of_the_distributor_and_the_gas_keeps_its_mass() 
     // gas.jet: the distributor faces under x in [12, 20] mm (2 of 8 cells) blow 6 m/s, the
     // rest 0.5 m/s, into the ramp's bed held fixed (gas.fixed_particles: eps does not
     // change), so the incompressible gas leaves through the outlet what the distributor
-    // lets in, to the pressure solve's tolerance (1e-9 of the inflow here); above the jet
+    // lets in, to the pressure solve's tolerance (asserted: 1e-6 of the inflow); above the jet
     // the gas rises faster than beside it
     let mut s = build(
         RAMP,
