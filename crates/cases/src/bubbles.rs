@@ -79,43 +79,44 @@ impl BubbleTracker {
         let (labels, bubbles) = label(eps, grid, periodic, up, bottom, self.threshold);
         if self.labels.len() == labels.len() {
             let dt = self.time.map_or(0.0, |t0| t - t0);
-            // overlap of each new bubble with the old labels
+            // one pass over the cells: the (new, old) bubble pairs sharing a cell, and the old
+            // bubbles whose cells joined the freeboard
+            let is_bubble = |l: u32| l != 0 && l != FREEBOARD;
+            let mut pairs = Vec::new();
             let mut successor = vec![false; self.bubbles.len()];
             let mut into_freeboard = vec![false; self.bubbles.len()];
-            let mut overlap = vec![0usize; self.bubbles.len()];
-            for (j, bubble) in bubbles.iter().enumerate() {
-                overlap.iter_mut().for_each(|o| *o = 0);
-                for (c, &l) in labels.iter().enumerate() {
-                    if l as usize == j + 1 {
-                        let old = self.labels[c];
-                        if old != 0 && old != FREEBOARD {
-                            overlap[old as usize - 1] += 1;
-                        }
-                    }
+            for (&new, &old) in labels.iter().zip(&self.labels) {
+                if !is_bubble(old) {
+                    continue;
                 }
-                let best = overlap
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, o)| **o > 0)
-                    .max_by_key(|(i, o)| (**o, usize::MAX - i));
-                match best {
-                    Some((i, _)) => {
-                        overlap
-                            .iter()
-                            .enumerate()
-                            .filter(|(_, o)| **o > 0)
-                            .for_each(|(i, _)| successor[i] = true);
+                if is_bubble(new) {
+                    pairs.push((new - 1, old - 1));
+                    successor[old as usize - 1] = true;
+                } else if new == FREEBOARD {
+                    into_freeboard[old as usize - 1] = true;
+                }
+            }
+            // per new bubble, its predecessor: the old one it shares most cells with (the
+            // lowest index on a tie)
+            pairs.sort_unstable();
+            let mut predecessor: Vec<Option<(usize, u32)>> = vec![None; bubbles.len()];
+            for run in pairs.chunk_by(|a, b| a == b) {
+                let (j, i) = (run[0].0 as usize, run[0].1);
+                let shared = run.len();
+                if predecessor[j].is_none_or(|(best, _)| shared > best) {
+                    predecessor[j] = Some((shared, i));
+                }
+            }
+            for (bubble, p) in bubbles.iter().zip(&predecessor) {
+                match p {
+                    Some((_, i)) => {
                         if dt > 0.0 {
-                            self.rise_sum += (bubble.height - self.bubbles[i].height) / dt;
+                            let h0 = self.bubbles[*i as usize].height;
+                            self.rise_sum += (bubble.height - h0) / dt;
                             self.rise_count += 1;
                         }
                     }
                     None => self.formed += 1,
-                }
-            }
-            for (c, &old) in self.labels.iter().enumerate() {
-                if old != 0 && old != FREEBOARD && labels[c] == FREEBOARD {
-                    into_freeboard[old as usize - 1] = true;
                 }
             }
             for i in 0..self.bubbles.len() {

@@ -654,10 +654,7 @@ pub fn bed_state(c: &CfdDem, flow_axis: Option<(usize, usize)>, inflow: f64) -> 
     let (lo_layer, hi_layer) = if bottom == 0 { (0, n - 1) } else { (n - 1, 0) };
     let g = c.gas.settings.gravity[a].abs();
     let dz = (n - 1) as f64 * grid.spacing[a];
-    let area: f64 = (0..3)
-        .filter(|&b| b != a)
-        .map(|b| grid.spacing[b] * grid.cells[b] as f64)
-        .product();
+    let area = cross_section(&grid, a);
     // the drop below the first cell centre: the pressure force on the particles there
     // (those whose weights moved off the distributor face), per area
     let below = c.folded_pressure_force(a, bottom) / area;
@@ -866,7 +863,8 @@ struct Averages {
 }
 
 impl Averages {
-    fn add(&mut self, c: &CfdDem) {
+    /// One sample: `eps` the compact void fraction per cell.
+    fn add(&mut self, c: &CfdDem, eps: &[f64]) {
         let grid = *c.gas.grid();
         let n = grid.len();
         if self.void_fraction.len() != n {
@@ -874,8 +872,7 @@ impl Averages {
             self.mass = vec![0.0; n];
             self.momentum = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
         }
-        let eps = c.gas.compact(&c.gas.eps_cell);
-        for (a, e) in self.void_fraction.iter_mut().zip(&eps) {
+        for (a, e) in self.void_fraction.iter_mut().zip(eps) {
             *a += e;
         }
         let p = &c.dem.particles;
@@ -1029,6 +1026,21 @@ impl HoldAverage {
         }
         self.end = Some((time, momentum));
     }
+
+    /// The particles' momentum change along the flow per cross-section `area` (m^2) and
+    /// time, Pa, and the time it spans, s; None before two distinct times.
+    fn momentum_rate(&self, area: f64) -> Option<(f64, f64)> {
+        let ((t0, p0), (t1, p1)) = (self.start?, self.end?);
+        (t1 > t0).then(|| ((p1 - p0) / (t1 - t0) / area, t1 - t0))
+    }
+}
+
+/// The grid's cross-section across axis `a`, m^2.
+fn cross_section(grid: &Grid, a: usize) -> f64 {
+    (0..3)
+        .filter(|&b| b != a)
+        .map(|b| grid.spacing[b] * grid.cells[b] as f64)
+        .product()
 }
 
 /// The gas file beside a checkpoint: `checkpoint_N.gfc` -> `checkpoint_N.gas.gfc`.
@@ -1340,12 +1352,12 @@ pub fn run_cfdem_case(
             .average_from
             .is_some_and(|t| coupled.gas.time >= t - 0.5 * dt)
         {
-            state.averages.add(&coupled);
+            let eps = coupled.gas.compact(&coupled.gas.eps_cell);
+            state.averages.add(&coupled, &eps);
             if let Some((up, bottom)) = flow_axis {
                 let tracker = state
                     .bubbles
                     .get_or_insert_with(|| BubbleTracker::new(gas_cfg.bubble_threshold));
-                let eps = coupled.gas.compact(&coupled.gas.eps_cell);
                 let periodic = std::array::from_fn(|a| {
                     coupled.gas.settings.boundaries[a][0] == Boundary::Periodic
                 });
@@ -1458,11 +1470,7 @@ pub fn run_cfdem_case(
         .sum::<f64>()
         .sqrt();
     if let Some((a, _)) = flow_axis {
-        let grid = coupled.gas.grid();
-        let area: f64 = (0..3)
-            .filter(|&b| b != a)
-            .map(|b| grid.spacing[b] * grid.cells[b] as f64)
-            .product();
+        let area = cross_section(coupled.gas.grid(), a);
         let weight = (p.mass.iter().sum::<f64>() - gas_cfg.reference_density() * p.volume()) * g;
         r.insert("bed_weight_per_area".into(), json!(weight / area));
         if !p.is_empty() && !gas_cfg.ramp.is_empty() {
@@ -1475,14 +1483,9 @@ pub fn run_cfdem_case(
                 r.insert("wall_load_plateau".into(), json!(hold.wall_load / n));
                 // the rest of the bed's momentum balance over the hold: the change of the
                 // particles' momentum per area and time, Pa (dp + load - this = weight)
-                if let (Some((t0, p0)), Some((t1, p1))) = (hold.start, hold.end)
-                    && t1 > t0
-                {
-                    r.insert(
-                        "momentum_rate_plateau".into(),
-                        json!((p1 - p0) / (t1 - t0) / area),
-                    );
-                    r.insert("hold_duration".into(), json!(t1 - t0));
+                if let Some((rate, duration)) = hold.momentum_rate(area) {
+                    r.insert("momentum_rate_plateau".into(), json!(rate));
+                    r.insert("hold_duration".into(), json!(duration));
                 }
             } else {
                 r.insert("u_mf".into(), Value::Null);
@@ -1561,20 +1564,10 @@ pub fn run_cfdem_case(
         // the bed's momentum balance over the averaging window, every gas step: Pa
         let w = &state.window;
         let n = w.steps as f64;
-        let grid = coupled.gas.grid();
-        let area: f64 = (0..3)
-            .filter(|&b| b != a)
-            .map(|b| grid.spacing[b] * grid.cells[b] as f64)
-            .product();
         r.insert("pressure_drop_average".into(), json!(w.pressure_drop / n));
         r.insert("wall_load_average".into(), json!(w.wall_load / n));
-        if let (Some((t0, p0)), Some((t1, p1))) = (w.start, w.end)
-            && t1 > t0
-        {
-            r.insert(
-                "momentum_rate_average".into(),
-                json!((p1 - p0) / (t1 - t0) / area),
-            );
+        if let Some((rate, _)) = w.momentum_rate(cross_section(coupled.gas.grid(), a)) {
+            r.insert("momentum_rate_average".into(), json!(rate));
         }
     }
     if let Some(b) = &state.bubbles {

@@ -11,6 +11,30 @@ fn set(v: &[&str]) -> Vec<String> {
     v.iter().map(|s| s.to_string()).collect()
 }
 
+/// Runs `case` into a fresh temporary folder named `granflow-{prefix}-{name}` (kept when
+/// `restart` continues a run there): (the folder, summary.json).
+fn run_in(
+    case: &granflow_cases::Case,
+    prefix: &str,
+    name: &str,
+    restart: Option<std::path::PathBuf>,
+) -> (std::path::PathBuf, serde_json::Value) {
+    use granflow_cases::{Quiet, RunOptions, run_case};
+    use std::sync::{Arc, atomic::AtomicBool};
+    let out = std::env::temp_dir().join(format!("granflow-{prefix}-{name}-{}", std::process::id()));
+    if restart.is_none() {
+        let _ = std::fs::remove_dir_all(&out);
+    }
+    let opts = RunOptions {
+        out: out.clone(),
+        restart,
+        stop: Arc::new(AtomicBool::new(false)),
+    };
+    let o = run_case(case, std::path::Path::new("."), &opts, &mut Quiet).expect("run");
+    assert!(o.error.is_none(), "{:?}", o.error);
+    (out, o.summary)
+}
+
 #[test]
 fn gas_and_particles_conserve_momentum_in_a_periodic_box() {
     // Acceptance point 1: without gravity, the total momentum of gas plus particles stays
@@ -236,8 +260,7 @@ fn an_ideal_gas_fixed_bed_follows_ergun_too() {
 fn restart_continues_bit_for_bit_and_runs_are_deterministic() {
     // the run contract: a CFD-DEM run restarted from its checkpoint at gas step 50 ends in
     // the same state, to the bit, as the uninterrupted run; two identical runs agree too
-    use granflow_cases::{Quiet, RunOptions, parse_case, run_case};
-    use std::sync::{Arc, atomic::AtomicBool};
+    use granflow_cases::parse_case;
     let case = parse_case(
         PERIODIC,
         &set(&[
@@ -246,20 +269,7 @@ fn restart_continues_bit_for_bit_and_runs_are_deterministic() {
         ]),
     )
     .expect("case");
-    let run = |out: &str, restart: Option<std::path::PathBuf>| {
-        let out = std::env::temp_dir().join(format!("granflow-cfdem-{out}-{}", std::process::id()));
-        if restart.is_none() {
-            let _ = std::fs::remove_dir_all(&out);
-        }
-        let opts = RunOptions {
-            out: out.clone(),
-            restart,
-            stop: Arc::new(AtomicBool::new(false)),
-        };
-        let o = run_case(&case, std::path::Path::new("."), &opts, &mut Quiet).expect("run");
-        assert!(o.error.is_none(), "{:?}", o.error);
-        (out, o.summary)
-    };
+    let run = |name: &str, restart| run_in(&case, "cfdem", name, restart);
     let (out_a, a) = run("a", None);
     let (_, b) = run("b", None);
     let (out_c, _) = run("c", None);
@@ -318,8 +328,7 @@ fn bubbles_are_tracked_and_restart_bit_for_bit() {
     // tracked from t = 0 (gas.average_from): gas pockets form at the distributor and in the
     // bed and burst at its surface within 0.1 s; a run restarted from its checkpoint at gas
     // step 500 writes the same bubbles.csv, byte for byte, as the uninterrupted run
-    use granflow_cases::{Quiet, RunOptions, parse_case, run_case};
-    use std::sync::{Arc, atomic::AtomicBool};
+    use granflow_cases::parse_case;
     let case = parse_case(
         RAMP,
         &set(&[
@@ -331,21 +340,7 @@ fn bubbles_are_tracked_and_restart_bit_for_bit() {
         ]),
     )
     .expect("case");
-    let run = |out: &str, restart: Option<std::path::PathBuf>| {
-        let out =
-            std::env::temp_dir().join(format!("granflow-bubbles-{out}-{}", std::process::id()));
-        if restart.is_none() {
-            let _ = std::fs::remove_dir_all(&out);
-        }
-        let opts = RunOptions {
-            out: out.clone(),
-            restart,
-            stop: Arc::new(AtomicBool::new(false)),
-        };
-        let o = run_case(&case, std::path::Path::new("."), &opts, &mut Quiet).expect("run");
-        assert!(o.error.is_none(), "{:?}", o.error);
-        (out, o.summary)
-    };
+    let run = |name: &str, restart| run_in(&case, "bubbles", name, restart);
     let (out_a, a) = run("a", None);
     let (out_c, _) = run("c", None);
     let (_, c) = run("c", Some(out_c.join("checkpoint_0000000500.gfc")));

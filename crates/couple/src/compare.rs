@@ -38,26 +38,16 @@ pub fn compare(
     let n = centres.len();
     let cells = ((side / (cell_diameters * diameter)).round() as usize).max(1);
     let (phi_cell_of, phi_i) = solid_fractions(centres, diameter, side, cells, samples_per_side);
-    let stats = |phi: &dyn Fn(usize) -> f64| {
-        let model: Vec<f64> = (0..n).map(|p| closure.drag(phi(p), re)).collect();
-        let total: f64 = f_dns.iter().sum();
-        Comparison {
-            mean_deviation: (model.iter().sum::<f64>() - total) / total,
-            over_25_percent: (0..n)
-                .filter(|&p| (model[p] - f_dns[p]).abs() > 0.25 * f_dns[p].abs())
-                .count() as f64
-                / n as f64,
-        }
-    };
     let cell_of = |c: [f64; 3]| -> usize {
         let idx: [usize; 3] = std::array::from_fn(|a| {
             (((c[a] / side).rem_euclid(1.0) * cells as f64) as usize).min(cells - 1)
         });
         idx[0] + cells * (idx[1] + cells * idx[2])
     };
+    let phi_cell: Vec<f64> = (0..n).map(|p| phi_cell_of[cell_of(centres[p])]).collect();
     (
-        stats(&|p| phi_cell_of[cell_of(centres[p])]),
-        stats(&|p| phi_i[p]),
+        compare_with(closure, re, &phi_cell, f_dns),
+        compare_with(closure, re, &phi_i, f_dns),
     )
 }
 

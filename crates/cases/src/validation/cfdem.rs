@@ -133,6 +133,22 @@ const SRC_WEIGHT: &str = "force balance: above minimum fluidization the gas carr
 const SRC_UMF: &str = "Wen & Yu (1966) Re_mf = sqrt(33.7^2 + 0.0408 Ar) - 33.7; Ergun (1952) at the interior void fraction of the falling fixed-bed branch (the bed's floor and surface layers left out); issue #7, point 4: 15 %";
 const SRC_MOMENTUM: &str = "Newton's third law: the drag and pressure impulses the particles receive are those the gas loses; issue #7, point 1: round-off (1e-12 of sum m |v|)";
 
+/// The numeric rows of a CSV file below its header, each cut to the fields that parse and
+/// kept when it has at least `min_fields` of them.
+fn csv_rows(path: &std::path::Path, min_fields: usize) -> Result<Vec<Vec<f64>>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path.display(), e))?;
+    Ok(text
+        .lines()
+        .skip(1)
+        .map(|l| {
+            l.split(',')
+                .filter_map(|x| x.parse().ok())
+                .collect::<Vec<f64>>()
+        })
+        .filter(|f| f.len() >= min_fields)
+        .collect())
+}
+
 /// Builds a CFD-DEM case from its text and overrides.
 pub fn build(text: &str, set: &[String]) -> Result<CfdDemScenario> {
     let case = parse_case(text, set)?;
@@ -372,17 +388,11 @@ pub fn validate_fluidization() -> Result<Validation> {
         num(&s["timing"], "loop_s")?,
     ));
     // the curve from series.csv
-    let series = std::fs::read_to_string(out.join("series.csv"))
-        .map_err(|e| Error::io(out.join("series.csv").display(), e))?;
     let mut rising = Vec::new();
     let mut falling = Vec::new();
     let mut last_u = 0.0;
     let mut peaked = false;
-    for line in series.lines().skip(1) {
-        let f: Vec<f64> = line.split(',').filter_map(|x| x.parse().ok()).collect();
-        if f.len() < 5 {
-            continue;
-        }
+    for f in csv_rows(&out.join("series.csv"), 5)? {
         let (u, dp) = (f[2], f[3]);
         if u < last_u {
             peaked = true;
@@ -491,17 +501,9 @@ pub fn validate_bubbling() -> Result<Validation> {
         "force balance of the bed: the gas and the walls carry its weight; 10 %, as the bed's momentum changes over a window of a few bubble periods",
     ));
     // the pressure drop's fluctuation, from the rows of series.csv
-    let series = std::fs::read_to_string(out.join("series.csv"))
-        .map_err(|e| Error::io(out.join("series.csv").display(), e))?;
-    let rows: Vec<f64> = series
-        .lines()
-        .skip(1)
-        .map(|l| {
-            l.split(',')
-                .filter_map(|x| x.parse().ok())
-                .collect::<Vec<f64>>()
-        })
-        .filter(|f| f.len() >= 17 && f[1] >= 0.6)
+    let rows: Vec<f64> = csv_rows(&out.join("series.csv"), 17)?
+        .into_iter()
+        .filter(|f| f[1] >= 0.6)
         .map(|f| f[3])
         .collect();
     let n = rows.len();
@@ -533,17 +535,8 @@ pub fn validate_bubbling() -> Result<Validation> {
         num(&s["timing"], "particle_steps_per_s")?,
         s["threads"],
     ));
-    let bubbles_csv = std::fs::read_to_string(out.join("bubbles.csv"))
-        .map_err(|e| Error::io(out.join("bubbles.csv").display(), e))?;
-    let counts: Vec<(f64, f64)> = bubbles_csv
-        .lines()
-        .skip(1)
-        .map(|l| {
-            l.split(',')
-                .filter_map(|x| x.parse().ok())
-                .collect::<Vec<f64>>()
-        })
-        .filter(|f| f.len() >= 4)
+    let counts: Vec<(f64, f64)> = csv_rows(&out.join("bubbles.csv"), 4)?
+        .into_iter()
         .map(|f| (f[1], f[2]))
         .collect();
     v.plots.push(Plot {
@@ -558,14 +551,7 @@ pub fn validate_bubbling() -> Result<Validation> {
         }],
         log_y: false,
     });
-    let text = std::fs::read_to_string(out.join("profiles.csv"))
-        .map_err(|e| Error::io(out.join("profiles.csv").display(), e))?;
-    let rows: Vec<Vec<f64>> = text
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').filter_map(|x| x.parse().ok()).collect())
-        .filter(|r: &Vec<f64>| r.len() >= 4)
-        .collect();
+    let rows = csv_rows(&out.join("profiles.csv"), 4)?;
     let (ny, nz) = (30usize, 90usize);
     if rows.len() != ny * nz {
         return Err(Error::unstable(
