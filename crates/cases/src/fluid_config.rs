@@ -76,7 +76,7 @@ pub struct FluidConfig {
     pub centrelines: bool,
     /// lattice Boltzmann only: "d2q9" (2-D default), "d3q19" (3-D default) or "d3q27"
     pub lattice: Option<String>,
-    /// lattice Boltzmann only: "trt" (default) or "bgk"
+    /// lattice Boltzmann only: "trt" (default), "bgk" or "regularized" (Latt & Chopard 2006)
     pub collision: Option<String>,
     /// lattice Boltzmann only: TRT magic parameter Lambda, 3/16 (default) or 1/4 or any > 0
     pub magic: Option<f64>,
@@ -140,7 +140,7 @@ pub const LBM_KEYS: &[&str] = &[
     "check_lattice_limits",
 ];
 pub const LATTICES: &[&str] = &["d2q9", "d3q19", "d3q27"];
-pub const COLLISIONS: &[&str] = &["trt", "bgk"];
+pub const COLLISIONS: &[&str] = &["trt", "bgk", "regularized"];
 pub const PRECISIONS: &[&str] = &["f64", "f32"];
 
 fn default_convection() -> String {

@@ -119,10 +119,10 @@ pub fn build(case: &Case) -> Result<LbmScenario> {
     }
     let collision_name = fluid.collision.clone().unwrap_or_else(|| "trt".into());
     let magic = fluid.magic.unwrap_or(3.0 / 16.0);
-    let collision = if collision_name == "bgk" {
-        Collision::Bgk
-    } else {
-        Collision::Trt { magic }
+    let collision = match collision_name.as_str() {
+        "bgk" => Collision::Bgk,
+        "regularized" => Collision::Regularized,
+        _ => Collision::Trt { magic },
     };
     let precision = fluid.precision.clone().unwrap_or_else(|| "f64".into());
     let u_ref = velocity_scale(case, fluid, &grid);
@@ -156,7 +156,7 @@ pub fn build(case: &Case) -> Result<LbmScenario> {
         }
         let tau_min = match collision {
             Collision::Bgk => TAU_MIN_BGK,
-            Collision::Trt { .. } => TAU_MIN_TRT,
+            Collision::Trt { .. } | Collision::Regularized => TAU_MIN_TRT,
         };
         if tau < tau_min {
             return Err(Error::input(

@@ -590,6 +590,9 @@ fn run_lbm(setup: &DragSetup, geo: &ArrayGeometry) -> Result<RawDrag> {
     lattice
         .lbm
         .add_uniform_velocity([u_target * volume / fluid_cells, 0.0, 0.0]);
+    // the mass that the interpolated links lose (Lbm::scale_populations) is put back every
+    // `every` steps
+    let mass0 = lattice.lbm.totals().0;
     let start = Instant::now();
     let mut steps = 0;
     let mut steady = Steady::new(n, every);
@@ -602,9 +605,16 @@ fn run_lbm(setup: &DragSetup, geo: &ArrayGeometry) -> Result<RawDrag> {
         if !steps.is_multiple_of(every) {
             continue;
         }
+        // put back the mass the interpolated links lost: scaling the populations by
+        // mass0 / mass scales the momentum sum c f with them (totals() has taken F / 2 per
+        // cell from it)
         let (mass, momentum) = lattice.lbm.totals();
-        let rho = mass / fluid_cells;
-        let u_mean = momentum[0] / rho / volume;
+        let gain = mass0 / mass;
+        lattice.lbm.scale_populations(gain);
+        let half_force = 0.5 * g * fluid_cells;
+        let momentum = gain * (momentum[0] + half_force) - half_force;
+        let rho = mass0 / fluid_cells;
+        let u_mean = momentum / rho / volume;
         let du = (u_target - u_mean) * volume / fluid_cells;
         lattice.lbm.add_uniform_velocity([du, 0.0, 0.0]);
         g += rho * du / every as f64;

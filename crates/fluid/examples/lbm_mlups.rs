@@ -1,5 +1,5 @@
 //! Kernel throughput of the lattice Boltzmann step on a periodic box, in million lattice
-//! updates per second: `cargo run --release -p granflow-fluid --example lbm_mlups -- d3q19 f64 128 20 trt`.
+//! updates per second: `cargo run --release -p granflow-fluid --example lbm_mlups -- d3q19 f64 128 20 trt` (or bgk, regularized).
 
 use granflow_fluid::lbm::{Collision, LbmBoundary, LbmSettings, new_lattice_fluid};
 use std::time::Instant;
@@ -12,6 +12,7 @@ fn main() {
     let steps: usize = a.get(4).and_then(|s| s.parse().ok()).unwrap_or(20);
     let collision = match a.get(5).map(String::as_str) {
         Some("trt") => Collision::Trt { magic: 0.25 },
+        Some("regularized") => Collision::Regularized,
         _ => Collision::Bgk,
     };
     let dim = if lattice == "d2q9" { 2 } else { 3 };

@@ -23,21 +23,25 @@ fn trt_magic_poiseuille_is_exact() {
 
 #[test]
 fn bgk_poiseuille_converges_second_order() {
-    // BGK places the bounce-back wall off the halfway point by O(tau^2) / H: second order
+    // BGK places the bounce-back wall off the halfway point by O(tau^2) / H: second order.
+    // The regularised operator (Latt & Chopard 2006) relaxes the third-order moments fully,
+    // which is TRT with tau- = 1, Lambda = (tau - 1/2) / 2: its slip is O(tau) / H^2 too.
     let tau = 1.5;
-    let e1 = poiseuille_error(8, tau, Collision::Bgk);
-    let e2 = poiseuille_error(16, tau, Collision::Bgk);
-    let e3 = poiseuille_error(32, tau, Collision::Bgk);
-    let o1 = (e1 / e2).log2();
-    let o2 = (e2 / e3).log2();
-    assert!(
-        e1 > 1e-6,
-        "BGK at tau = 1.5 should carry a wall slip error: {e1:e}"
-    );
-    assert!(
-        o1 > 1.9 && o2 > 1.9,
-        "orders {o1} {o2} (errors {e1:e} {e2:e} {e3:e})"
-    );
+    for collision in [Collision::Bgk, Collision::Regularized] {
+        let e1 = poiseuille_error(8, tau, collision);
+        let e2 = poiseuille_error(16, tau, collision);
+        let e3 = poiseuille_error(32, tau, collision);
+        let o1 = (e1 / e2).log2();
+        let o2 = (e2 / e3).log2();
+        assert!(
+            e1 > 1e-6,
+            "{collision:?} at tau = 1.5 should carry a wall slip error: {e1:e}"
+        );
+        assert!(
+            o1 > 1.9 && o2 > 1.9,
+            "{collision:?}: orders {o1} {o2} (errors {e1:e} {e2:e} {e3:e})"
+        );
+    }
 }
 
 #[test]
@@ -79,8 +83,13 @@ fn trt_magic_poiseuille_is_exact_in_3d() {
 
 #[test]
 fn moving_wall_couette_is_exact() {
-    // Ladd's (1994) moving-wall term: the linear profile u = U y / H, exact for BGK and TRT
-    for collision in [Collision::Bgk, Collision::Trt { magic: 0.25 }] {
+    // Ladd's (1994) moving-wall term: the linear profile u = U y / H, exact for BGK, TRT and
+    // the regularised operator (its stress is uniform, so the projection keeps it whole)
+    for collision in [
+        Collision::Bgk,
+        Collision::Trt { magic: 0.25 },
+        Collision::Regularized,
+    ] {
         let ny = 10;
         let uw = 0.03;
         let s = LbmSettings {
@@ -182,7 +191,11 @@ fn taylor_green_decay_rate_and_second_order_convergence_2d() {
     // converging at second order under diffusive scaling (tau fixed, u0 = 0.64 / n: lattice
     // Mach 0.07 on 16^2 down to 0.017 on 64^2). The start state carries the vortex's pressure
     // p = rho u0^2 / 4 (cos 2kx + cos 2ky), so no sound wave spoils the order.
-    for collision in [Collision::Bgk, Collision::Trt { magic: 0.25 }] {
+    for collision in [
+        Collision::Bgk,
+        Collision::Trt { magic: 0.25 },
+        Collision::Regularized,
+    ] {
         let (r, _) = vortex(Vortex::TaylorGreen, 32, 0.8, 0.02, collision);
         assert!((r - 1.0).abs() < 0.005, "{collision:?}: rate / exact = {r}");
         let (errors, orders) =
@@ -200,17 +213,18 @@ fn taylor_green_decay_rate_and_second_order_convergence_2d() {
 fn beltrami_decay_rate_and_second_order_convergence_3d() {
     // the ABC flow, an exact 3-D solution: decay rate nu k^2 within 0.5 % on 24^3; second
     // order under diffusive scaling on 12^3, 24^3, 48^3
-    let (r, _) = vortex(Vortex::Abc, 24, 0.8, 0.02, Collision::Bgk);
-    assert!((r - 1.0).abs() < 0.005, "rate / exact = {r}");
-    let (errors, orders) = vortex_orders(
-        Vortex::Abc,
-        &[12, 24, 48],
-        0.8,
-        0.24,
-        Collision::Trt { magic: 3.0 / 16.0 },
-    );
-    for order in orders {
-        assert!(order >= 1.9, "order {order} (errors {errors:?})");
+    for collision in [Collision::Bgk, Collision::Regularized] {
+        let (r, _) = vortex(Vortex::Abc, 24, 0.8, 0.02, collision);
+        assert!((r - 1.0).abs() < 0.005, "{collision:?}: rate / exact = {r}");
+    }
+    for collision in [Collision::Trt { magic: 3.0 / 16.0 }, Collision::Regularized] {
+        let (errors, orders) = vortex_orders(Vortex::Abc, &[12, 24, 48], 0.8, 0.24, collision);
+        for order in orders {
+            assert!(
+                order >= 1.9,
+                "{collision:?}: order {order} (errors {errors:?})"
+            );
+        }
     }
 }
 
@@ -271,4 +285,106 @@ fn mass_is_conserved_around_obstacles_and_their_periodic_images() {
     let drift = (lbm.mass() - m0).abs() / m0;
     assert!(drift < 1e-12, "relative mass drift {drift:e}");
     assert!(lbm.first_unphysical(0.4).is_none());
+}
+
+/// The doubly periodic shear layer of Minion & Brown (1997), J. Comput. Phys. 138:734
+/// (thickness parameter 80, perturbation 0.05), on 64^2 cells at U = 0.05 and
+/// nu = 3.2e-5 (Re = U n / nu = 1e5, tau = 0.5001): far below what the grid resolves.
+/// Returns the kinetic energy after each of `chunks` blocks of 200 steps relative to the
+/// start (NaN once the run has blown up).
+fn shear_layer(collision: Collision, chunks: usize) -> Vec<f64> {
+    let n = 64;
+    let u0 = 0.05;
+    let s = LbmSettings {
+        cells: [n, n, 1],
+        dim: 2,
+        tau: 0.5 + 3.0 * u0 * n as f64 / 1e5,
+        collision,
+        force: [0.0; 3],
+        boundaries: [[P, P]; 3],
+    };
+    let mut lbm = Lbm::<D2Q9, f64>::new(s).unwrap();
+    lbm.set_equilibrium(&|c| {
+        let x = (c[0] as f64 + 0.5) / n as f64;
+        let y = (c[1] as f64 + 0.5) / n as f64;
+        let ux = if y <= 0.5 {
+            u0 * (80.0 * (y - 0.25)).tanh()
+        } else {
+            u0 * (80.0 * (0.75 - y)).tanh()
+        };
+        let uy = 0.05 * u0 * (2.0 * PI * (x + 0.25)).sin();
+        (1.0, [ux, uy, 0.0])
+    });
+    let energy = |lbm: &Lbm<D2Q9, f64>| {
+        let (_, u) = lbm.fields();
+        u.iter().map(|v| v[0] * v[0] + v[1] * v[1]).sum::<f64>()
+    };
+    let e0 = energy(&lbm);
+    (0..chunks)
+        .map(|_| {
+            for _ in 0..200 {
+                lbm.step();
+            }
+            energy(&lbm) / e0
+        })
+        .collect()
+}
+
+#[test]
+fn regularized_collision_survives_an_unresolved_shear_layer() {
+    // Latt & Chopard (2006), Math. Comput. Simul. 72:165: projecting the non-equilibrium on
+    // its stress removes the kinetic modes that grow when tau is near 1/2. At Re = 1e5 on
+    // 64^2 BGK and TRT (Lambda = 1/4, the most stable) blow up within 1,200 steps (measured:
+    // energy x 6e3 and x 2e5 by then); the regularised run stays finite and, with almost no
+    // viscosity, loses only the little energy the roll-up dissipates (measured 0.973 of the
+    // start after 4,000 steps, two turnover times n / U): between 90 % and 100 %.
+    for unstable in [Collision::Bgk, Collision::Trt { magic: 0.25 }] {
+        let e = shear_layer(unstable, 10);
+        assert!(
+            e.iter().any(|e| !e.is_finite() || *e > 2.0),
+            "{unstable:?} was expected to go unstable here: {e:?}"
+        );
+    }
+    let reg = shear_layer(Collision::Regularized, 20);
+    for (i, e) in reg.iter().enumerate() {
+        assert!(
+            e.is_finite() && *e > 0.9 && *e <= 1.0 + 1e-9,
+            "regularised, step {}: energy ratio {e} ({reg:?})",
+            200 * (i + 1)
+        );
+    }
+}
+
+#[test]
+fn scaling_the_populations_restores_mass_and_keeps_the_velocity() {
+    // Lbm::scale_populations multiplies every fluid population by the same factor: the
+    // density scales by it exactly (to round-off) and u = sum c f / sum f not at all
+    let s = LbmSettings {
+        cells: [12, 10, 8],
+        dim: 3,
+        tau: 0.6,
+        collision: Collision::Trt { magic: 0.1875 },
+        force: [0.0; 3],
+        boundaries: [[P, P], [WALL, WALL], [P, P]],
+    };
+    let mut lbm = Lbm::<D3Q19, f64>::new(s).unwrap();
+    lbm.set_obstacles(&|c| c[0] == 5 && c[2] < 4);
+    lbm.set_equilibrium(&swirl(12, 0.05));
+    for _ in 0..20 {
+        lbm.step();
+    }
+    let m0 = lbm.mass();
+    let (_, u0) = lbm.fields();
+    lbm.scale_populations(1.03);
+    let (_, u1) = lbm.fields();
+    assert!(
+        (lbm.mass() / m0 - 1.03).abs() < 1e-14,
+        "{}",
+        lbm.mass() / m0
+    );
+    for (a, b) in u0.iter().zip(&u1) {
+        for k in 0..3 {
+            assert!((a[k] - b[k]).abs() < 1e-16, "{a:?} {b:?}");
+        }
+    }
 }

@@ -153,7 +153,7 @@ pub fn validate_sc() -> Result<Validation> {
 pub fn validate_random() -> Result<Validation> {
     let mut v = Validation {
         name: "drag-random".into(),
-        title: "Resolved drag in random arrays of 54 spheres (LBM d/dx = 12, 16 at Re = 100; IBM d/dx = 8, 12 at finite Re) against van der Hoef 2005 and Beetstra 2007".into(),
+        title: "Resolved drag in random arrays of 54 spheres (LBM d/dx = 12, 24 at Re = 100; IBM d/dx = 8, 12 at finite Re) against van der Hoef 2005 and Beetstra 2007".into(),
         ..Default::default()
     };
     let mut curves = Vec::new();
@@ -183,10 +183,12 @@ pub fn validate_random() -> Result<Validation> {
         });
         for re in [10.0, 100.0] {
             for phi in [0.2, 0.4] {
-                // finite Re: the IBM at d/dx = 12; the LBM at Re = 100 needs tau well above
-                // 1/2, so a finer lattice
+                // finite Re: the IBM at d/dx = 12; the LBM at Re = 100 on a finer lattice: at
+                // d/dx = 16 (tau = 0.514) TRT went unstable at phi = 0.4 within 200 steps and
+                // gave F 8 % low at phi = 0.2; the regularised operator ran but, with its
+                // wall placed by Lambda = (tau - 1/2) / 2, 25 % high (docs/validation.md)
                 let r = match solver {
-                    "lbm" if re >= 100.0 => 16.0,
+                    "lbm" if re >= 100.0 => 24.0,
                     "cfd" => 12.0,
                     _ => d_over_dx,
                 };

@@ -13,6 +13,17 @@
 //! rho, S_q = (1 - w/2) w_q [3 (c - u) + 9 (c.u) c].F, whose even part relaxes with w+ and odd
 //! part with w-. BGK is the case w+ = w-.
 //!
+//! The regularised operator of Latt & Chopard (2006), Math. Comput. Simul. 72:165, keeps
+//! of the non-equilibrium only its second-order Hermite part, the viscous stress:
+//!
+//!   f*_q = f_eq_q + S_q / 2 + (1 - w) (9/2) w_q Q_q : Pi,   Q_q = c_q c_q - I / 3,
+//!   Pi = sum_q c_q c_q f_q - rho u u - rho I / 3 + (u F + F u) / 2
+//!
+//! (the non-equilibrium stress with the forcing's half step, so that the operator is BGK
+//! with Guo forcing wherever the higher moments are at equilibrium). Every kinetic (ghost)
+//! mode relaxes fully in each step, which damps the modes that grow in under-resolved flow
+//! at tau near 1/2.
+//!
 //! The x-loop is split into chunks of `W` cells held in local arrays, so that every
 //! arithmetic line is a loop over lanes that the compiler turns into vector instructions;
 //! no modulo or neighbour test stays in the loop (the ghost layers and the boundary links of
@@ -42,6 +53,8 @@ pub struct Coefficients<T> {
     /// (1 - w+/2) and (1 - w-/2): the Guo source factors
     pub source_plus: T,
     pub source_minus: T,
+    /// the regularised operator of Latt & Chopard (2006) with rate `omega_plus` instead of TRT
+    pub regularized: bool,
 }
 
 /// Pointer to the destination lattice, shared by the threads of one sweep: every cell is
@@ -61,7 +74,7 @@ const QMAX: usize = 27;
 /// the cells of `runs` concurrently. `offsets[q]` must keep every pulled index inside `src`
 /// (true for interior cells of a lattice with one ghost layer).
 #[inline(always)]
-pub unsafe fn sweep_runs<L: Lattice, T: Real, const W: usize, const NT: Store>(
+pub unsafe fn sweep_runs<L: Lattice, T: Real, const W: usize, const NT: Store, const REG: bool>(
     stream: bool,
     runs: &[Run],
     src: &[T],
@@ -74,15 +87,17 @@ pub unsafe fn sweep_runs<L: Lattice, T: Real, const W: usize, const NT: Store>(
         let mut x = 0;
         // single cells up to the first line-aligned chunk
         while x < run.len && (run.start + x) % W != 0 {
-            unsafe { chunk::<L, T, 1, NT>(false, src, dst, plane, offsets, run.start + x, k) };
+            unsafe { chunk::<L, T, 1, NT, REG>(false, src, dst, plane, offsets, run.start + x, k) };
             x += 1;
         }
         while x + W <= run.len {
-            unsafe { chunk::<L, T, W, NT>(stream, src, dst, plane, offsets, run.start + x, k) };
+            unsafe {
+                chunk::<L, T, W, NT, REG>(stream, src, dst, plane, offsets, run.start + x, k)
+            };
             x += W;
         }
         while x < run.len {
-            unsafe { chunk::<L, T, 1, NT>(false, src, dst, plane, offsets, run.start + x, k) };
+            unsafe { chunk::<L, T, 1, NT, REG>(false, src, dst, plane, offsets, run.start + x, k) };
             x += 1;
         }
     }
@@ -133,7 +148,7 @@ macro_rules! unroll {
 
 /// One chunk of `W` cells from padded index `cell`; see [`pull_offsets`] for `offsets`.
 #[inline(always)]
-unsafe fn chunk<L: Lattice, T: Real, const W: usize, const NT: Store>(
+unsafe fn chunk<L: Lattice, T: Real, const W: usize, const NT: Store, const REG: bool>(
     nt: bool,
     src: &[T],
     dst: Dst<T>,
@@ -209,6 +224,10 @@ unsafe fn chunk<L: Lattice, T: Real, const W: usize, const NT: Store>(
         suf[l] = k.source_plus * three * d;
     }
     let out = dst.0;
+    if REG {
+        unsafe { regularized::<L, T, W, NT>(nt, &f, &rho, &u, &omu, out, plane, cell, k) };
+        return;
+    }
     let half_plus = T::of(0.5) * k.omega_plus;
     let half_minus = T::of(0.5) * k.omega_minus;
     // rest population: purely symmetric, f*0 = f0 - w+ (f0 - w0 rho (1 - 3/2 u^2)) + S0
@@ -274,6 +293,130 @@ unsafe fn chunk<L: Lattice, T: Real, const W: usize, const NT: Store>(
     });
 }
 
+/// The regularised collision of one chunk (Latt & Chopard 2006; module comment), writing
+/// the post-collision populations of the `W` cells from padded index `cell`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn regularized<L: Lattice, T: Real, const W: usize, const NT: Store>(
+    nt: bool,
+    f: &[[T; W]; QMAX],
+    rho: &[T; W],
+    u: &[[T; W]; 3],
+    omu: &[T; W],
+    out: *mut T,
+    plane: usize,
+    cell: usize,
+    k: &Coefficients<T>,
+) {
+    let h = (L::Q - 1) / 2;
+    // the second moment sum c_a c_b f, pairs (a, b) in the order xx yy zz xy xz yz
+    const PAIRS: [(usize, usize); 6] = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)];
+    let mut pi = [[T::ZERO; W]; 6];
+    unroll!(q in 1..L::Q => {
+        let c = L::C[q];
+        for (m, &(a, b)) in PAIRS.iter().enumerate() {
+            if a >= L::D || b >= L::D {
+                continue;
+            }
+            match c[a] * c[b] {
+                1 => {
+                    for l in 0..W {
+                        pi[m][l] += f[q][l];
+                    }
+                }
+                -1 => {
+                    for l in 0..W {
+                        pi[m][l] = pi[m][l] - f[q][l];
+                    }
+                }
+                _ => {}
+            }
+        }
+    });
+    let third = T::of(1.0 / 3.0);
+    let half = T::of(0.5);
+    // Pi - its trace / 3 on the diagonal, and u.F
+    let mut uf = [T::ZERO; W];
+    let mut trace = [T::ZERO; W];
+    for l in 0..W {
+        for (m, &(a, b)) in PAIRS.iter().enumerate() {
+            if a >= L::D || b >= L::D {
+                continue;
+            }
+            let mut neq = pi[m][l] - rho[l] * u[a][l] * u[b][l]
+                + half * (u[a][l] * k.force[b] + u[b][l] * k.force[a]);
+            if a == b {
+                neq = neq - rho[l] * third;
+                trace[l] += neq;
+            }
+            pi[m][l] = neq;
+        }
+        for (ua, fa) in u.iter().zip(k.force).take(L::D) {
+            uf[l] += ua[l] * fa;
+        }
+    }
+    // (1 - w) 9/2 Q_q : Pi = (1 - w) 9/2 (sum_ab c_a c_b Pi_ab - tr Pi / 3)
+    let relax = T::of(4.5) * (T::of(1.0) - k.omega_plus);
+    let three = T::of(3.0);
+    {
+        let w0 = T::of(L::W[0]);
+        let mut o = [T::ZERO; W];
+        for l in 0..W {
+            let eq = rho[l] * omu[l] - T::of(1.5) * uf[l];
+            o[l] = w0 * (eq - relax * trace[l] * third);
+        }
+        unsafe { store::<T, W, NT>(nt, out.add(cell), &o) };
+    }
+    unroll!(q in 1..h + 1 => {
+        let qb = q + h;
+        let w = T::of(L::W[q]);
+        let c = L::C[q];
+        let mut cu = [T::ZERO; W];
+        let mut qpi = [T::ZERO; W];
+        let mut cf = T::ZERO;
+        for l in 0..W {
+            qpi[l] = -(trace[l] * third);
+        }
+        for a in 0..L::D {
+            if c[a] == 0 {
+                continue;
+            }
+            let s = T::of(c[a] as f64);
+            for l in 0..W {
+                cu[l] += s * u[a][l];
+            }
+            cf += s * k.force[a];
+        }
+        for (m, &(a, b)) in PAIRS.iter().enumerate() {
+            if a >= L::D || b >= L::D || c[a] * c[b] == 0 {
+                continue;
+            }
+            let s = T::of(if a == b { 1.0 } else { 2.0 * (c[a] * c[b]) as f64 });
+            for l in 0..W {
+                qpi[l] += s * pi[m][l];
+            }
+        }
+        let mut oq = [T::ZERO; W];
+        let mut ob = [T::ZERO; W];
+        for l in 0..W {
+            // even: w rho (1 - 3/2 u^2 + 9/2 (c.u)^2) + w (9 (c.u)(c.F) - 3 u.F) / 2 + regularised
+            // stress; odd: 3 w rho c.u + 3 w c.F / 2
+            let even = w * (rho[l] * (omu[l] + T::of(4.5) * cu[l] * cu[l])
+                + T::of(4.5) * cu[l] * cf
+                - T::of(1.5) * uf[l]
+                + relax * qpi[l]);
+            let odd = w * (three * rho[l] * cu[l] + T::of(1.5) * cf);
+            oq[l] = even + odd;
+            ob[l] = even - odd;
+        }
+        // SAFETY: the chunk's cells belong to this task (caller's contract)
+        unsafe {
+            store::<T, W, NT>(nt, out.add(q * plane + cell), &oq);
+            store::<T, W, NT>(nt, out.add(qb * plane + cell), &ob);
+        }
+    });
+}
+
 /// Pull offsets biased by one plane so they stay unsigned: the population q pulled into cell
 /// x sits at `x + offsets[q] - plane = q * plane + x - c_q . strides`.
 pub fn pull_offsets<L: Lattice>(plane: usize, strides: [usize; 3]) -> [usize; QMAX] {
@@ -302,7 +445,11 @@ pub unsafe fn sweep_avx512<L: Lattice, T: Real, const W: usize>(
     k: &Coefficients<T>,
 ) {
     unsafe {
-        sweep_runs::<L, T, W, STREAM_AVX512>(stream, runs, src, dst, plane, offsets, k);
+        if k.regularized {
+            sweep_runs::<L, T, W, STREAM_AVX512, true>(stream, runs, src, dst, plane, offsets, k);
+        } else {
+            sweep_runs::<L, T, W, STREAM_AVX512, false>(stream, runs, src, dst, plane, offsets, k);
+        }
         // order the weakly ordered streaming stores before the tasks join
         std::arch::x86_64::_mm_sfence();
     }
@@ -365,8 +512,18 @@ pub unsafe fn sweep<L: Lattice, T: Real>(
             (Isa::Avx512, true) => {
                 sweep_avx512::<L, T, 16>(stream, runs, src, dst, plane, offsets, k)
             }
-            (_, false) => sweep_runs::<L, T, 2, PLAIN>(false, runs, src, dst, plane, offsets, k),
-            (_, true) => sweep_runs::<L, T, 4, PLAIN>(false, runs, src, dst, plane, offsets, k),
+            (_, false) if k.regularized => {
+                sweep_runs::<L, T, 2, PLAIN, true>(false, runs, src, dst, plane, offsets, k)
+            }
+            (_, true) if k.regularized => {
+                sweep_runs::<L, T, 4, PLAIN, true>(false, runs, src, dst, plane, offsets, k)
+            }
+            (_, false) => {
+                sweep_runs::<L, T, 2, PLAIN, false>(false, runs, src, dst, plane, offsets, k)
+            }
+            (_, true) => {
+                sweep_runs::<L, T, 4, PLAIN, false>(false, runs, src, dst, plane, offsets, k)
+            }
         }
     }
 }

@@ -3,12 +3,16 @@
 //!   f_q(x + c_q, t + 1) = f_q(x, t) + Omega_q(f) + S_q        (lattice units, dx = dt = 1)
 //!
 //! with the velocity sets D2Q9, D3Q19 and D3Q27 ([`lattice`]), BGK (Bhatnagar, Gross & Krook
-//! 1954; Qian et al. 1992) or two-relaxation-time collision (Ginzburg et al. 2008) with Guo
-//! forcing, in a fused pull stream-collide kernel ([`kernel`]). The kinematic viscosity is
-//! nu = c_s^2 (tau - 1/2) with c_s^2 = 1/3; TRT sets tau- from the "magic" parameter
-//! Lambda = (tau+ - 1/2)(tau- - 1/2): 3/16 puts the bounce-back wall exactly halfway for
-//! Poiseuille flow, 1/4 gives the widest stability (Ginzburg 2008; Krueger et al. 2017,
-//! "The Lattice Boltzmann Method", sections 10.6-10.7).
+//! 1954; Qian et al. 1992), two-relaxation-time (Ginzburg et al. 2008) or regularised (Latt
+//! & Chopard 2006) collision with Guo forcing, in a fused pull stream-collide kernel
+//! ([`kernel`]). The kinematic viscosity is nu = c_s^2 (tau - 1/2) with c_s^2 = 1/3; TRT
+//! sets tau- from the "magic" parameter Lambda = (tau+ - 1/2)(tau- - 1/2): 3/16 puts the
+//! bounce-back wall exactly halfway for Poiseuille flow, 1/4 gives the widest linear
+//! stability (Ginzburg 2008; Krueger et al. 2017, "The Lattice Boltzmann Method", sections
+//! 10.6-10.7). The regularised operator relaxes every kinetic mode fully each step, which
+//! keeps under-resolved flows at tau near 1/2 stable where TRT grows a local mode; its odd
+//! moments then act as TRT with tau- = 1, Lambda = (tau - 1/2) / 2, so near tau = 1/2 the
+//! bounce-back wall no longer sits where TRT's 3/16 puts it (docs/validation.md, drag-random).
 //!
 //! Boundaries act on the links that cross them, before each sweep ([`boundary`]):
 //! - halfway bounce-back on solid cells (faces and obstacle masks), with Ladd's (1994),
@@ -42,6 +46,9 @@ pub enum Collision {
     Bgk,
     /// two relaxation times with the magic parameter Lambda = (tau+ - 1/2)(tau- - 1/2)
     Trt { magic: f64 },
+    /// regularised single relaxation time (Latt & Chopard 2006): the non-equilibrium
+    /// projected on its viscous stress, every other moment relaxed fully each step
+    Regularized,
 }
 
 impl Collision {
@@ -49,6 +56,8 @@ impl Collision {
     pub fn tau_minus(self, tau: f64) -> f64 {
         match self {
             Collision::Bgk => tau,
+            // the odd kinetic moments relax fully
+            Collision::Regularized => 1.0,
             Collision::Trt { magic } => 0.5 + magic / (tau - 0.5),
         }
     }
@@ -351,6 +360,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
             half_force: std::array::from_fn(|a| T::of(0.5 * s.force[a])),
             source_plus: T::of(1.0 - 0.5 * wp),
             source_minus: T::of(1.0 - 0.5 * wm),
+            regularized: s.collision == Collision::Regularized,
         };
         let dst = Dst(self.scratch.as_mut_ptr());
         let (src, plane, offsets, isa) = (&self.f[..], self.plane, &self.offsets, self.isa);
@@ -586,6 +596,29 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
                     unsafe {
                         let p = f.0.add(q * plane + c);
                         *p = T::of((*p).f64() + rho * sq);
+                    }
+                }
+            }
+        });
+    }
+
+    /// Multiplies every fluid population by `factor`: density, momentum and stress scale
+    /// together and the velocity field stays as it is. Restores the mass that interpolated
+    /// bounce-back does not conserve (Bouzidi et al. 2001 move a little mass through each
+    /// curved link, a net loss of order u^2 per link and step in a steady flow; Bao, Yuan &
+    /// Schaefer 2008, J. Comput. Phys. 227:8472).
+    pub fn scale_populations(&mut self, factor: f64) {
+        let plane = self.plane;
+        let factor = T::of(factor);
+        let f = Dst(self.f.as_mut_ptr());
+        self.runs.par_iter().for_each(|r| {
+            let f = &f;
+            for q in 0..L::Q {
+                for c in r.start..r.start + r.len {
+                    // SAFETY: the runs are disjoint sets of cells; each task writes only its own
+                    unsafe {
+                        let p = f.0.add(q * plane + c);
+                        *p = *p * factor;
                     }
                 }
             }
