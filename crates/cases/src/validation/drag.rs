@@ -497,17 +497,17 @@ pub fn fit_van_der_hoef_form(points: &[(f64, f64)]) -> (f64, f64) {
 
 /// The drag correlation from the resolved runs (issue #6, "a study that produces the drag
 /// correlation"): F against phi for random arrays of 54 spheres in Stokes flow at several
-/// resolutions (LBM d/dx = 8, 12, 16; IBM 8, 12), fitted per resolution to the van der Hoef
+/// resolutions (LBM d/dx = 8, 12, 16, 24; IBM 8, 12), fitted per resolution to the van der Hoef
 /// form, and at Re = 10 beside Beetstra 2007; the plotted numbers go to drag_study.csv.
 pub fn validate_study() -> Result<Validation> {
     let mut v = Validation {
         name: "drag-study".into(),
-        title: "Drag correlation from random arrays of 54 spheres: F(phi) in Stokes flow at d/dx = 8, 12, 16 (LBM) and 8, 12 (IBM), fitted, against van der Hoef 2005 and Beetstra 2007".into(),
+        title: "Drag correlation from random arrays of 54 spheres: F(phi) in Stokes flow at d/dx = 8, 12, 16, 24 (LBM) and 8, 12 (IBM), fitted, against van der Hoef 2005 and Beetstra 2007".into(),
         ..Default::default()
     };
     let phis = [0.1, 0.2, 0.3, 0.4, 0.5];
     let mut curves = Vec::new();
-    let runs: [(&str, &[f64]); 2] = [("lbm", &[8.0, 12.0, 16.0]), ("cfd", &[8.0, 12.0])];
+    let runs: [(&str, &[f64]); 2] = [("lbm", &[8.0, 12.0, 16.0, 24.0]), ("cfd", &[8.0, 12.0])];
     for (solver, resolutions) in runs {
         let mut previous: Option<Vec<(f64, f64)>> = None;
         for &r in resolutions {
