@@ -312,6 +312,13 @@ impl FluidConfig {
         }
         if let Some(m) = self.magic {
             positive("fluid.magic", m)?;
+            if let Some(c) = self.collision.as_deref().filter(|c| *c != "trt") {
+                return Err(Error::input(
+                    "fluid.magic",
+                    m,
+                    format!("the magic parameter belongs to collision = \"trt\", not \"{c}\""),
+                ));
+            }
         }
         if let Some(m) = self.mach {
             positive("fluid.mach", m)?;

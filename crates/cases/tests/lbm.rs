@@ -263,6 +263,15 @@ fn bad_lattice_input_gets_a_clear_error() {
             "cubic",
         ),
         (&["fluid.solver=\"lbm\"", "run.dt=0.01"], "run.dt", "Mach"),
+        (
+            &[
+                "fluid.solver=\"lbm\"",
+                "fluid.collision=\"regularized\"",
+                "fluid.magic=0.25",
+            ],
+            "fluid.magic",
+            "\"trt\"",
+        ),
     ];
     for (set, key, words) in cases {
         let e = input_error(set);

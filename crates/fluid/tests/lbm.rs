@@ -25,7 +25,8 @@ fn trt_magic_poiseuille_is_exact() {
 fn bgk_poiseuille_converges_second_order() {
     // BGK places the bounce-back wall off the halfway point by O(tau^2) / H: second order.
     // The regularised operator (Latt & Chopard 2006) relaxes the third-order moments fully,
-    // which is TRT with tau- = 1, Lambda = (tau - 1/2) / 2: its slip is O(tau) / H^2 too.
+    // as TRT with tau- = 1, Lambda = (tau - 1/2) / 2 would: its wall sits off halfway by an
+    // amount set by Lambda, so its error too falls at second order.
     let tau = 1.5;
     for collision in [Collision::Bgk, Collision::Regularized] {
         let e1 = poiseuille_error(8, tau, collision);

@@ -184,9 +184,9 @@ pub fn validate_random() -> Result<Validation> {
         for re in [10.0, 100.0] {
             for phi in [0.2, 0.4] {
                 // finite Re: the IBM at d/dx = 12; the LBM at Re = 100 on a finer lattice: at
-                // d/dx = 16 (tau = 0.514) TRT went unstable at phi = 0.4 within 200 steps and
-                // gave F 8 % low at phi = 0.2; the regularised operator ran but, with its
-                // wall placed by Lambda = (tau - 1/2) / 2, 25 % high (docs/validation.md)
+                // d/dx = 16 (tau = 0.514) TRT went unstable at phi = 0.4 within 200 steps; the
+                // regularised operator ran but, with its wall placed by
+                // Lambda = (tau - 1/2) / 2, gave F 25 % high (docs/validation.md)
                 let r = match solver {
                     "lbm" if re >= 100.0 => 24.0,
                     "cfd" => 12.0,

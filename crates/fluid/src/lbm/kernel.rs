@@ -103,6 +103,29 @@ pub unsafe fn sweep_runs<L: Lattice, T: Real, const W: usize, const NT: Store, c
     }
 }
 
+/// [`sweep_runs`] compiled for the collision operator of `k` (TRT/BGK or regularised).
+///
+/// # Safety
+/// As [`sweep_runs`].
+#[inline(always)]
+unsafe fn sweep_operator<L: Lattice, T: Real, const W: usize, const NT: Store>(
+    stream: bool,
+    runs: &[Run],
+    src: &[T],
+    dst: Dst<T>,
+    plane: usize,
+    offsets: &[usize; QMAX],
+    k: &Coefficients<T>,
+) {
+    unsafe {
+        if k.regularized {
+            sweep_runs::<L, T, W, NT, true>(stream, runs, src, dst, plane, offsets, k);
+        } else {
+            sweep_runs::<L, T, W, NT, false>(stream, runs, src, dst, plane, offsets, k);
+        }
+    }
+}
+
 /// How a chunk writes its populations: ordinary stores, or non-temporal full-line stores
 /// that skip the read-for-ownership of the destination line (a third of the memory traffic
 /// of a two-lattice update).
@@ -201,9 +224,10 @@ unsafe fn chunk<L: Lattice, T: Real, const W: usize, const NT: Store, const REG:
             a.mul_add(b, c)
         }
     };
-    // per cell: u, 1 - 3/2 u^2, w+ rho, 3 w- rho, and the Guo term (1 - w+/2) 3 u.F
+    // per cell: u, 1 - 3/2 u^2, u.F, w+ rho, 3 w- rho, and the Guo term (1 - w+/2) 3 u.F
     let mut u = [[T::ZERO; W]; 3];
     let mut omu = [T::ZERO; W];
+    let mut uf = [T::ZERO; W];
     let mut r_plus = [T::ZERO; W];
     let mut r_minus = [T::ZERO; W];
     let mut suf = [T::ZERO; W];
@@ -219,13 +243,14 @@ unsafe fn chunk<L: Lattice, T: Real, const W: usize, const NT: Store, const REG:
             d = fma(ua[l], fa, d);
         }
         omu[l] = fma(-three_half, s, one);
+        uf[l] = d;
         r_plus[l] = k.omega_plus * rho[l];
         r_minus[l] = three * k.omega_minus * rho[l];
-        suf[l] = k.source_plus * three * d;
+        suf[l] = k.source_plus * three * uf[l];
     }
     let out = dst.0;
     if REG {
-        unsafe { regularized::<L, T, W, NT>(nt, &f, &rho, &u, &omu, out, plane, cell, k) };
+        unsafe { regularized::<L, T, W, NT>(nt, &f, &rho, &u, &omu, &uf, out, plane, cell, k) };
         return;
     }
     let half_plus = T::of(0.5) * k.omega_plus;
@@ -303,6 +328,7 @@ unsafe fn regularized<L: Lattice, T: Real, const W: usize, const NT: Store>(
     rho: &[T; W],
     u: &[[T; W]; 3],
     omu: &[T; W],
+    uf: &[T; W],
     out: *mut T,
     plane: usize,
     cell: usize,
@@ -335,8 +361,7 @@ unsafe fn regularized<L: Lattice, T: Real, const W: usize, const NT: Store>(
     });
     let third = T::of(1.0 / 3.0);
     let half = T::of(0.5);
-    // Pi - its trace / 3 on the diagonal, and u.F
-    let mut uf = [T::ZERO; W];
+    // the non-equilibrium stress, and its trace
     let mut trace = [T::ZERO; W];
     for l in 0..W {
         for (m, &(a, b)) in PAIRS.iter().enumerate() {
@@ -350,9 +375,6 @@ unsafe fn regularized<L: Lattice, T: Real, const W: usize, const NT: Store>(
                 trace[l] += neq;
             }
             pi[m][l] = neq;
-        }
-        for (ua, fa) in u.iter().zip(k.force).take(L::D) {
-            uf[l] += ua[l] * fa;
         }
     }
     // (1 - w) 9/2 Q_q : Pi = (1 - w) 9/2 (sum_ab c_a c_b Pi_ab - tr Pi / 3)
@@ -445,11 +467,7 @@ pub unsafe fn sweep_avx512<L: Lattice, T: Real, const W: usize>(
     k: &Coefficients<T>,
 ) {
     unsafe {
-        if k.regularized {
-            sweep_runs::<L, T, W, STREAM_AVX512, true>(stream, runs, src, dst, plane, offsets, k);
-        } else {
-            sweep_runs::<L, T, W, STREAM_AVX512, false>(stream, runs, src, dst, plane, offsets, k);
-        }
+        sweep_operator::<L, T, W, STREAM_AVX512>(stream, runs, src, dst, plane, offsets, k);
         // order the weakly ordered streaming stores before the tasks join
         std::arch::x86_64::_mm_sfence();
     }
@@ -512,18 +530,10 @@ pub unsafe fn sweep<L: Lattice, T: Real>(
             (Isa::Avx512, true) => {
                 sweep_avx512::<L, T, 16>(stream, runs, src, dst, plane, offsets, k)
             }
-            (_, false) if k.regularized => {
-                sweep_runs::<L, T, 2, PLAIN, true>(false, runs, src, dst, plane, offsets, k)
-            }
-            (_, true) if k.regularized => {
-                sweep_runs::<L, T, 4, PLAIN, true>(false, runs, src, dst, plane, offsets, k)
-            }
             (_, false) => {
-                sweep_runs::<L, T, 2, PLAIN, false>(false, runs, src, dst, plane, offsets, k)
+                sweep_operator::<L, T, 2, PLAIN>(false, runs, src, dst, plane, offsets, k)
             }
-            (_, true) => {
-                sweep_runs::<L, T, 4, PLAIN, false>(false, runs, src, dst, plane, offsets, k)
-            }
+            (_, true) => sweep_operator::<L, T, 4, PLAIN>(false, runs, src, dst, plane, offsets, k),
         }
     }
 }

@@ -603,7 +603,8 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
     }
 
     /// Multiplies every fluid population by `factor`: density, momentum and stress scale
-    /// together and the velocity field stays as it is. Restores the mass that interpolated
+    /// together and sum c f / sum f stays as it is (with a body force F the velocity read
+    /// back, (sum c f + F/2) / rho, moves by F (1 / factor - 1) / (2 rho)). Restores the mass that interpolated
     /// bounce-back does not conserve (Bouzidi et al. 2001 move a little mass through each
     /// curved link, a net loss of order u^2 per link and step in a steady flow; Bao, Yuan &
     /// Schaefer 2008, J. Comput. Phys. 227:8472).
