@@ -6,7 +6,8 @@
 //! - LBM: cell updates per second with the spheres (Bouzidi links) against the bare lattice,
 //!   resting and moving (each sphere at 0.01 cells per step in its own direction: cells
 //!   covered and uncovered, links rebuilt every step), with the moving run's time split
-//!   (ONLY_MOVING=1 runs that part alone).
+//!   (ONLY_MOVING=1 runs that part alone). The three lattices step in turn, in rounds of 20
+//!   steps, STEPS / 5 rounds, and each reports its fastest round.
 use granflow_couple::bounce::SphereLattice;
 use granflow_couple::drag::{Arrangement, DragSetup};
 use granflow_couple::ibm::{Bodies, Ibm};
@@ -87,30 +88,18 @@ fn main() {
         }
     }
     let dx = side / n as f64;
-    for (label, centres) in [("bare", Vec::new()), ("54 spheres", geo.centres.clone())] {
-        if only_moving {
-            break;
-        }
-        let mut l =
-            SphereLattice::new(n, 1.0, &centres, 0.5 * geo.input_diameter / dx, dx, true).unwrap();
-        l.set_force(1e-6);
-        for _ in 0..10 {
-            l.step();
-        }
-        let lsteps = 4 * steps;
-        let t = Instant::now();
-        for _ in 0..lsteps {
-            l.step();
-        }
-        let s = t.elapsed().as_secs_f64();
-        println!(
-            "LBM {label}: {:.1} MLUPS over all cells, {:.1} over fluid cells ({} fluid cells, {} links)",
-            (n * n * n * lsteps) as f64 / s / 1e6,
-            (l.fluid_cells() * lsteps) as f64 / s / 1e6,
-            l.fluid_cells(),
-            l.links()
-        );
-    }
+    // the three lattices step in turn, in rounds of `round` steps, and each reports its
+    // fastest round: the machine's noise (other tenants) only ever slows a round down
+    let mut lattices: Vec<SphereLattice> = [Vec::new(), geo.centres.clone()]
+        .iter()
+        .map(|centres| {
+            let mut l =
+                SphereLattice::new(n, 1.0, centres, 0.5 * geo.input_diameter / dx, dx, true)
+                    .unwrap();
+            l.set_force(1e-6);
+            l
+        })
+        .collect();
     // moving spheres: prescribed velocities of 0.01 cells per step in fixed pseudo-random
     // directions (golden-angle spiral), the force measured each step
     let count = geo.centres.len();
@@ -139,25 +128,81 @@ fn main() {
     let mut m = MovingSpheres::new(settings, &centres, &radii, &velocities).unwrap();
     for _ in 0..10 {
         m.step_prescribed().unwrap();
+        for l in &mut lattices {
+            l.step();
+        }
     }
-    let lsteps = 4 * steps;
-    let (g0, e0, c0) = (m.seconds_geometry, m.seconds_exchange, m.created);
-    let t = Instant::now();
-    for _ in 0..lsteps {
-        m.step_prescribed().unwrap();
+    let (round, rounds) = (20, (steps / 5).max(2));
+    let mut best = [f64::INFINITY; 3];
+    // the moving run's fastest round, split: geometry, exchange, its parts
+    let mut best_split = (0.0, 0.0, [0.0; 3]);
+    let c0 = m.created;
+    for _ in 0..rounds {
+        if !only_moving {
+            for (l, b) in lattices.iter_mut().zip(&mut best) {
+                let t = Instant::now();
+                for _ in 0..round {
+                    l.step();
+                }
+                *b = b.min(t.elapsed().as_secs_f64() / round as f64);
+            }
+        }
+        let (g0, e0, p0) = (m.seconds_geometry, m.seconds_exchange, m.seconds_parts);
+        let t = Instant::now();
+        for _ in 0..round {
+            m.step_prescribed().unwrap();
+        }
+        let s = t.elapsed().as_secs_f64() / round as f64;
+        if s < best[2] {
+            best[2] = s;
+            let per = |x: f64| x / round as f64;
+            best_split = (
+                per(m.seconds_geometry - g0),
+                per(m.seconds_exchange - e0),
+                std::array::from_fn(|i| per(m.seconds_parts[i] - p0[i])),
+            );
+        }
     }
-    let s = t.elapsed().as_secs_f64();
-    let (g, e) = (m.seconds_geometry - g0, m.seconds_exchange - e0);
+    let cells = (n * n * n) as f64;
+    if !only_moving {
+        for (label, (l, &s)) in ["bare", "54 spheres"]
+            .iter()
+            .zip(lattices.iter().zip(&best))
+        {
+            println!(
+                "LBM {label}: {:.1} MLUPS over all cells, {:.1} over fluid cells ({} fluid cells, {} links), {:.2} ms per step",
+                cells / s / 1e6,
+                l.fluid_cells() as f64 / s / 1e6,
+                l.fluid_cells(),
+                l.links(),
+                1e3 * s
+            );
+        }
+    }
+    let (s, (g, e, parts)) = (best[2], best_split);
     println!(
-        "LBM {count} moving spheres: {:.1} MLUPS over all cells, {:.1} over fluid cells ({} fluid cells, {} links, {:.0} cells created per step); per step {:.2} ms: geometry {:.2} ms, exchange {:.2} ms, sweep {:.2} ms",
-        (n * n * n * lsteps) as f64 / s / 1e6,
-        (m.fluid_cells() * lsteps) as f64 / s / 1e6,
+        "LBM {count} moving spheres: {:.1} MLUPS over all cells, {:.1} over fluid cells ({} fluid cells, {} links, {:.0} cells created per step); per step {:.2} ms: geometry {:.2} ms, boundary fill and links (bounce-back and exchange) {:.2} ms, sweep {:.2} ms",
+        cells / s / 1e6,
+        m.fluid_cells() as f64 / s / 1e6,
         m.fluid_cells(),
         m.links(),
-        (m.created - c0) as f64 / lsteps as f64,
-        1e3 * s / lsteps as f64,
-        1e3 * g / lsteps as f64,
-        1e3 * e / lsteps as f64,
-        1e3 * (s - g - e) / lsteps as f64
+        (m.created - c0) as f64 / (rounds * round) as f64,
+        1e3 * s,
+        1e3 * g,
+        1e3 * e,
+        1e3 * (s - g - e)
     );
+    println!(
+        "geometry by part, ms per step: changed cells {:.2}, links {:.2}, lattice cells {:.2}",
+        1e3 * parts[0],
+        1e3 * parts[1],
+        1e3 * parts[2]
+    );
+    if !only_moving {
+        println!(
+            "moving spheres against the bare lattice: {:.2} x its time per step (resting spheres {:.2} x)",
+            best[2] / best[0],
+            best[1] / best[0]
+        );
+    }
 }

@@ -25,7 +25,7 @@
 use crate::ibm::cross;
 use granflow_core::{Error, Result};
 use granflow_fluid::lbm::lattice::{D3Q19, Lattice};
-use granflow_fluid::lbm::moving::{CellChange, ObstacleLink};
+use granflow_fluid::lbm::moving::{CellChange, MovingLinks, PaddedLink};
 use granflow_fluid::lbm::{Lbm, LbmBoundary, LbmSettings};
 use rayon::prelude::*;
 use std::collections::HashMap;
@@ -53,10 +53,16 @@ pub struct MovingSpheres {
     fresh: bool,
     /// which sphere owns each interior cell, i + nx (j + ny k)
     owner: Vec<u32>,
-    /// per obstacle link: its sphere and the crossing point relative to the centre
-    link_owner: Vec<u32>,
-    links: Vec<ObstacleLink>,
-    lever: Vec<[f64; 3]>,
+    /// per sphere, its obstacle links in the order the lattice holds them
+    records: Vec<Vec<LinkRecord>>,
+    /// per sphere, the cell its links' offsets count from (unwrapped: the centre's cell
+    /// when its links were last scanned)
+    anchor: Vec<[i64; 3]>,
+    /// per sphere, how far (cells, per axis) the centre may move from the anchor before
+    /// the links are scanned afresh; below one cell every offset is wrapped instead
+    drift_limit: Vec<f64>,
+    /// scratch mark per interior cell: its owner changed in this update
+    changed: Vec<bool>,
     /// momentum and angular momentum the cell changes of the last update gave each sphere
     transfer: Vec<[f64; 3]>,
     transfer_torque: Vec<[f64; 3]>,
@@ -66,9 +72,13 @@ pub struct MovingSpheres {
     /// fluid cells created and destroyed so far
     pub created: u64,
     pub destroyed: u64,
-    /// wall seconds spent in geometry updates and in the momentum exchange
+    /// wall seconds spent in geometry updates, and in the boundary pass of the sweeps (the
+    /// fill, and the bounce-back and momentum exchange of the spheres' links)
     pub seconds_geometry: f64,
     pub seconds_exchange: f64,
+    /// the geometry update's wall seconds by part: finding the cells that change, the
+    /// links, the lattice's cells
+    pub seconds_parts: [f64; 3],
 }
 
 /// The cells of one sphere's box, looked up per axis: for the unwrapped coordinate c in
@@ -189,6 +199,138 @@ fn for_shell(x: [f64; 3], r_in2: f64, r_out2: f64, mut f: impl FnMut([isize; 3],
     }
 }
 
+/// The nearest periodic image of an offset on a lattice of `n` cells.
+fn nearest_image(mut d: [f64; 3], n: [usize; 3], periodic: [bool; 3]) -> [f64; 3] {
+    for (a, x) in d.iter_mut().enumerate() {
+        if periodic[a] {
+            let l = n[a] as f64;
+            *x -= l * (*x / l).round();
+        }
+    }
+    d
+}
+
+/// One obstacle link of a sphere, as kept between geometry updates: its fluid cell, the
+/// cell it points into, and the fluid cell's offset from the sphere's anchor, from which
+/// the crossing point and the surface velocity follow for any later centre.
+#[derive(Debug, Clone, Copy)]
+struct LinkRecord {
+    /// interior indices i + nx (j + ny k) of the fluid cell and of the solid cell
+    fluid: u32,
+    solid: u32,
+    /// padded lattice index of the fluid cell
+    padded: u32,
+    /// the unwrapped fluid cell less the sphere's anchor, cells
+    offset: [i16; 3],
+    /// the velocity index from the fluid cell into the sphere
+    q: u8,
+}
+
+/// A sphere's state as its links see it.
+struct LinkFrame {
+    /// anchor less centre (nearest image)
+    shift: [f64; 3],
+    r2: f64,
+    velocity: [f64; 3],
+    omega: [f64; 3],
+    /// the lattice, where the box is too small for offsets to stay clear of the images
+    wrap: Option<([usize; 3], [bool; 3])>,
+}
+
+impl LinkFrame {
+    /// The centre of the link's fluid cell relative to the sphere's centre.
+    #[inline(always)]
+    fn offset(&self, rec: &LinkRecord) -> [f64; 3] {
+        let d = std::array::from_fn(|a| rec.offset[a] as f64 + 0.5 + self.shift[a]);
+        match self.wrap {
+            Some((n, periodic)) => nearest_image(d, n, periodic),
+            None => d,
+        }
+    }
+
+    /// Where the link crosses the sphere: the fraction t of c_q from the fluid cell's centre,
+    /// the smaller root of |d + t c_q| = r, kept in [1e-6, 1].
+    #[inline(always)]
+    fn fraction(&self, rec: &LinkRecord) -> f64 {
+        let d = self.offset(rec);
+        let q = rec.q as usize;
+        let c = D3Q19::C[q];
+        // |c_q|^2 is 1 or 2: the division by it is exact as a product
+        let (cc, inv_cc) = if c[0] * c[0] + c[1] * c[1] + c[2] * c[2] == 1 {
+            (1.0, 1.0)
+        } else {
+            (2.0, 0.5)
+        };
+        let dc = d[0] * c[0] as f64 + d[1] * c[1] as f64 + d[2] * c[2] as f64;
+        let disc = (dc * dc - cc * (norm2(d) - self.r2)).max(0.0);
+        ((-dc - disc.sqrt()) * inv_cc).clamp(1e-6, 1.0)
+    }
+
+    /// The crossing point d + t c_q of the link at fraction `t`, relative to the centre.
+    #[inline(always)]
+    fn point(&self, rec: &LinkRecord, t: f64) -> [f64; 3] {
+        let d = self.offset(rec);
+        let c = D3Q19::C[rec.q as usize];
+        std::array::from_fn(|a| d[a] + t * c[a] as f64)
+    }
+
+    /// The surface velocity V + Omega x r at `r` from the centre.
+    #[inline(always)]
+    fn surface_velocity(&self, r: [f64; 3]) -> [f64; 3] {
+        let w = cross(self.omega, r);
+        std::array::from_fn(|a| self.velocity[a] + w[a])
+    }
+}
+
+/// The spheres' links as the lattice's moving links: one group per sphere, each summing the
+/// momentum exchange of Wen et al. (2014) into the sphere's force and torque.
+struct SphereLinks<'a> {
+    records: &'a [Vec<LinkRecord>],
+    frames: &'a [LinkFrame],
+}
+
+impl MovingLinks for SphereLinks<'_> {
+    type Sum = ([f64; 3], [f64; 3]);
+    /// the crossing point relative to the centre
+    type Lever = [f64; 3];
+
+    fn groups(&self) -> usize {
+        self.records.len()
+    }
+
+    fn group_len(&self, g: usize) -> usize {
+        self.records[g].len()
+    }
+
+    #[inline(always)]
+    fn link(&self, g: usize, k: usize) -> (PaddedLink, [f64; 3]) {
+        let (rec, frame) = (&self.records[g][k], &self.frames[g]);
+        let t = frame.fraction(rec);
+        let rb = frame.point(rec, t);
+        let link = PaddedLink {
+            cell: rec.padded as usize,
+            q: rec.q as usize,
+            fraction: t,
+            velocity: frame.surface_velocity(rb),
+        };
+        (link, rb)
+    }
+
+    #[inline(always)]
+    fn exchange(&self, l: &PaddedLink, rb: &[f64; 3], out: f64, back: f64, sum: &mut Self::Sum) {
+        // F = (f*_q + f_qbar) c_q - (f*_q - f_qbar) u_b, less the background 2 w_q c_q
+        let c = D3Q19::C[l.q];
+        let m = out + back - 2.0 * D3Q19::W[l.q];
+        let dm = out - back;
+        let f: [f64; 3] = std::array::from_fn(|a| m * c[a] as f64 - dm * l.velocity[a]);
+        let t = cross(*rb, f);
+        for a in 0..3 {
+            sum.0[a] += f[a];
+            sum.1[a] += t[a];
+        }
+    }
+}
+
 fn norm2(d: [f64; 3]) -> f64 {
     d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
 }
@@ -305,9 +447,15 @@ impl MovingSpheres {
                 ));
             }
         }
-        let mut lbm = Lbm::<D3Q19, f64>::new(settings)?;
-        // the force comes from the populations the sweep's fill records per link
-        lbm.record_exchange = true;
+        // links keep their cells as 32-bit indices and their offsets as 16-bit integers
+        if n.iter().any(|&m| m > 16384) || n.iter().product::<usize>() >= 1 << 31 {
+            return Err(Error::input(
+                "grid.cells",
+                format!("{n:?}"),
+                "moving spheres need fewer than 2^31 cells and at most 16384 per axis",
+            ));
+        }
+        let lbm = Lbm::<D3Q19, f64>::new(settings)?;
         let count = centres.len();
         let mut s = MovingSpheres {
             lbm,
@@ -320,9 +468,20 @@ impl MovingSpheres {
             placed: centres.to_vec(),
             fresh: true,
             owner: vec![NONE; n[0] * n[1] * n[2]],
-            link_owner: Vec::new(),
-            links: Vec::new(),
-            lever: Vec::new(),
+            records: vec![Vec::new(); count],
+            anchor: vec![[0; 3]; count],
+            drift_limit: radii
+                .iter()
+                .map(|&r| {
+                    // a link's fluid cell lies within r + 1.75 of the centre; its offset
+                    // from an anchor within `limit` of the centre stays inside half the box
+                    (0..3)
+                        .filter(|&a| periodic[a])
+                        .map(|a| 0.5 * n[a] as f64 - r - 2.25)
+                        .fold(8.0f64, f64::min)
+                })
+                .collect(),
+            changed: vec![false; n[0] * n[1] * n[2]],
             transfer: vec![[0.0; 3]; count],
             transfer_torque: vec![[0.0; 3]; count],
             force: vec![[0.0; 3]; count],
@@ -331,6 +490,7 @@ impl MovingSpheres {
             destroyed: 0,
             seconds_geometry: 0.0,
             seconds_exchange: 0.0,
+            seconds_parts: [0.0; 3],
         };
         s.wrap_centres();
         s.placed = s.centre.clone();
@@ -365,7 +525,7 @@ impl MovingSpheres {
 
     /// Obstacle links (fluid-solid links of all spheres).
     pub fn links(&self) -> usize {
-        self.link_owner.len()
+        self.records.iter().map(Vec::len).sum()
     }
 
     /// Rebuilds the solid cells and links for the current centres and velocities, after a
@@ -379,6 +539,7 @@ impl MovingSpheres {
     }
 
     fn rebuild_geometry(&mut self) -> Result<()> {
+        let t0 = std::time::Instant::now();
         let (n, periodic) = (self.n, self.periodic);
         for (p, c) in self.centre.iter().enumerate() {
             let r = self.radius[p];
@@ -439,6 +600,9 @@ impl MovingSpheres {
             })
             .collect();
         let mut changes: Vec<CellChange> = Vec::new();
+        // every cell whose owner changed (covered, uncovered, or handed to an overlapping
+        // sphere), in a fixed order: the links that start or end there are new
+        let mut changed_cells: Vec<usize> = Vec::new();
         let mut change_owner: Vec<u32> = Vec::new();
         let coords = |i: usize| [i % n[0], (i / n[0]) % n[1], i / (n[0] * n[1])];
         for (p, cells) in covered.iter().enumerate() {
@@ -446,6 +610,7 @@ impl MovingSpheres {
                 // a cell already another sphere's stays with it (overlap)
                 if self.owner[i] == NONE {
                     self.owner[i] = p as u32;
+                    changed_cells.push(i);
                     changes.push(CellChange::Cover { cell: coords(i) });
                     change_owner.push(p as u32);
                 }
@@ -458,6 +623,7 @@ impl MovingSpheres {
                     continue;
                 }
                 let c = coords(i);
+                changed_cells.push(i);
                 match bins.containing(self, c, p) {
                     // inside an overlapping sphere: it stays solid, that sphere's now
                     Some(other) => self.owner[i] = other as u32,
@@ -471,100 +637,18 @@ impl MovingSpheres {
                 }
             }
         }
-        // links: from the fluid cells around each sphere into its cells; per velocity
-        // c_q (as f64), |c_q|^2 and the step of the linear index
-        let owner = &self.owner;
-        let steps: Vec<([f64; 3], f64, isize)> = (1..D3Q19::Q)
-            .map(|q| {
-                let c = D3Q19::C[q];
-                let cf = [c[0] as f64, c[1] as f64, c[2] as f64];
-                let off =
-                    c[0] as isize + n[0] as isize * (c[1] as isize + n[1] as isize * c[2] as isize);
-                (cf, norm2(cf), off)
-            })
-            .collect();
-        let steps = &steps;
-        let per_sphere: Vec<(Vec<ObstacleLink>, Vec<[f64; 3]>)> = (0..count)
-            .into_par_iter()
-            .map(|p| {
-                let r = self.radius[p];
-                let r2 = r * r;
-                let (lo, hi) = bounds(self.centre[p], r, 2.0);
-                let map = BoxMap::new(n, periodic, lo, hi);
-                // a fluid cell with a neighbour inside lies within r + sqrt(3) of the centre,
-                // and a cell within r - sqrt(3) has all its neighbours inside (solid)
-                let reach2 = (r + 1.75) * (r + 1.75);
-                // about 64 r^2 links per sphere (measured at r = 4 to 6)
-                let guess = (70.0 * r2) as usize + 64;
-                let (mut links, mut levers) =
-                    (Vec::with_capacity(guess), Vec::with_capacity(guess));
-                // a box clear of the lattice edge needs no wrapping for its neighbours
-                let inside = (0..3).all(|a| lo[a] >= 1 && hi[a] + 1 < n[a] as isize);
-                // the fluid cells within reach: inside r every cell is solid (p's, or an
-                // overlapping sphere's)
-                for_shell(self.centre[p], r2, reach2, |c, d| {
-                    let dd = norm2(d);
-                    let Some(i) = map.index(c) else {
-                        return;
-                    };
-                    if owner[i] != NONE {
-                        return;
-                    }
-                    let w = map.coords(c);
-                    for (q, (cf, cc, off)) in steps.iter().enumerate().map(|(q, s)| (q + 1, *s)) {
-                        let dc = d[0] * cf[0] + d[1] * cf[1] + d[2] * cf[2];
-                        // the neighbour's centre d + c inside the sphere?
-                        if dd + 2.0 * dc + cc >= r2 {
-                            continue;
-                        }
-                        let si = if inside {
-                            (i as isize + off) as usize
-                        } else {
-                            let cq = D3Q19::C[q];
-                            let s = [
-                                c[0] + cq[0] as isize,
-                                c[1] + cq[1] as isize,
-                                c[2] + cq[2] as isize,
-                            ];
-                            let Some(si) = map.index(s) else {
-                                continue;
-                            };
-                            si
-                        };
-                        if owner[si] != p as u32 {
-                            continue;
-                        }
-                        // where the link crosses the sphere: the smaller root t of
-                        // |d + t c| = r
-                        let disc = (dc * dc - cc * (dd - r2)).max(0.0);
-                        let t = ((-dc - disc.sqrt()) / cc).clamp(1e-6, 1.0);
-                        let rb: [f64; 3] = std::array::from_fn(|a| d[a] + t * cf[a]);
-                        let velocity = self.surface_velocity(p, rb);
-                        links.push(ObstacleLink {
-                            cell: w,
-                            q,
-                            fraction: t,
-                            velocity,
-                        });
-                        levers.push(rb);
-                    }
-                });
-                (links, levers)
-            })
-            .collect();
-        self.link_owner.clear();
-        self.links.clear();
-        self.lever.clear();
-        for (p, (l, r)) in per_sphere.iter().enumerate() {
-            self.link_owner
-                .extend(std::iter::repeat_n(p as u32, l.len()));
-            self.links.extend_from_slice(l);
-            self.lever.extend_from_slice(r);
+        let t1 = std::time::Instant::now();
+        self.rebuild_links(&changed_cells, &moved);
+        let t2 = std::time::Instant::now();
+        let exchanged = self.lbm.move_obstacle_cells(&changes)?;
+        let t3 = std::time::Instant::now();
+        for (part, (a, b)) in self
+            .seconds_parts
+            .iter_mut()
+            .zip([(t0, t1), (t1, t2), (t2, t3)])
+        {
+            *part += (b - a).as_secs_f64();
         }
-        let links = std::mem::take(&mut self.links);
-        let exchanged = self.lbm.move_obstacles(&changes, &links);
-        self.links = links;
-        let exchanged = exchanged?;
         for ((ch, &p), (rho, u)) in changes.iter().zip(&change_owner).zip(exchanged) {
             let p = p as usize;
             let (cell, sign) = match *ch {
@@ -588,6 +672,219 @@ impl MovingSpheres {
         self.placed.clone_from(&self.centre);
         self.fresh = false;
         Ok(())
+    }
+
+    /// Brings every sphere's links up to date with the owners after a cell update.
+    ///
+    /// A link joins a fluid cell f to a cell f + c_q that sphere p owns. Only links that
+    /// start or end in a cell whose owner changed can appear or vanish: the others are
+    /// kept (their crossing point and surface velocity follow from the new centre when
+    /// the lattice gets them), those that vanished are dropped, and the new ones are found
+    /// from the changed cells alone. A sphere that jumped (a cell or more), or drifted too
+    /// far from the anchor its offsets count from, is scanned afresh instead.
+    fn rebuild_links(&mut self, changed_cells: &[usize], moved: &[f64]) {
+        let count = self.centre.len();
+        let rescan: Vec<bool> = (0..count)
+            .map(|p| {
+                let shift = self.anchor_shift(p);
+                self.fresh
+                    || !moved[p].is_finite()
+                    || self.records[p].is_empty()
+                    || shift.iter().any(|s| s.abs() > self.drift_limit[p])
+            })
+            .collect();
+        // the new links of the changed cells, per sphere, in the order of the changes
+        let mut added: Vec<Vec<LinkRecord>> = vec![Vec::new(); count];
+        let mut mark = std::mem::take(&mut self.changed);
+        for &i in changed_cells {
+            mark[i] = true;
+        }
+        for &s in changed_cells {
+            let b = self.owner[s];
+            for q in 1..D3Q19::Q {
+                let c = D3Q19::C[q];
+                if b != NONE {
+                    // solid now: the links into it from its fluid neighbours s - c_q
+                    let back = [-c[0], -c[1], -c[2]];
+                    let Some(f) = self.step_cell(s, back) else {
+                        continue;
+                    };
+                    if self.owner[f] == NONE && !rescan[b as usize] {
+                        added[b as usize].push(self.record(b as usize, f, s, q));
+                    }
+                } else {
+                    // fluid now: the links from it into its solid neighbours, unless that
+                    // neighbour changed too (its own links, found above, include this one)
+                    let Some(t) = self.step_cell(s, c) else {
+                        continue;
+                    };
+                    let bt = self.owner[t];
+                    if bt != NONE && !mark[t] && !rescan[bt as usize] {
+                        added[bt as usize].push(self.record(bt as usize, s, t, q));
+                    }
+                }
+            }
+        }
+        for &i in changed_cells {
+            mark[i] = false;
+        }
+        self.changed = mark;
+        for ((anchor, centre), _) in self
+            .anchor
+            .iter_mut()
+            .zip(&self.centre)
+            .zip(&rescan)
+            .filter(|(_, r)| **r)
+        {
+            *anchor = std::array::from_fn(|a| centre[a].floor() as i64);
+        }
+        let mut records = std::mem::take(&mut self.records);
+        let this = &*self;
+        records
+            .par_iter_mut()
+            .zip(added)
+            .enumerate()
+            .for_each(|(p, (list, new))| {
+                if rescan[p] {
+                    *list = this.scan_links(p);
+                } else {
+                    let owner = &this.owner;
+                    list.retain(|r| {
+                        owner[r.fluid as usize] == NONE && owner[r.solid as usize] == p as u32
+                    });
+                    list.extend(new);
+                }
+            });
+        self.records = records;
+    }
+
+    /// What the links of each sphere need of it at the current state.
+    fn link_frames(&self) -> Vec<LinkFrame> {
+        (0..self.centre.len())
+            .map(|p| LinkFrame {
+                shift: self.anchor_shift(p),
+                r2: self.radius[p] * self.radius[p],
+                velocity: self.velocity[p],
+                omega: self.omega[p],
+                wrap: (self.drift_limit[p] < 1.0).then_some((self.n, self.periodic)),
+            })
+            .collect()
+    }
+
+    /// The links of sphere `p` found by scanning the fluid cells within reach of its
+    /// surface, with offsets from the anchor at its centre's cell (cell, then velocity
+    /// order).
+    fn scan_links(&self, p: usize) -> Vec<LinkRecord> {
+        let (n, periodic) = (self.n, self.periodic);
+        let owner = &self.owner;
+        let r = self.radius[p];
+        let r2 = r * r;
+        let centre = self.centre[p];
+        let anchor: [isize; 3] = std::array::from_fn(|a| centre[a].floor() as isize);
+        let (lo, hi) = bounds(centre, r, 2.0);
+        let map = BoxMap::new(n, periodic, lo, hi);
+        // per velocity c_q (as f64), |c_q|^2 and the step of the linear index
+        let steps: [([f64; 3], f64, isize); 19] = std::array::from_fn(|q| {
+            let c = D3Q19::C[q];
+            let cf = [c[0] as f64, c[1] as f64, c[2] as f64];
+            let off =
+                c[0] as isize + n[0] as isize * (c[1] as isize + n[1] as isize * c[2] as isize);
+            (cf, norm2(cf), off)
+        });
+        // a fluid cell with a neighbour inside lies within r + sqrt(2) of the centre,
+        // and a cell within r - sqrt(2) has all its neighbours inside (solid)
+        let reach2 = (r + 1.75) * (r + 1.75);
+        // about 64 r^2 links per sphere (measured at r = 4 to 6)
+        let mut links = Vec::with_capacity((70.0 * r2) as usize + 64);
+        // a box clear of the lattice edge needs no wrapping for its neighbours
+        let inside = (0..3).all(|a| lo[a] >= 1 && hi[a] + 1 < n[a] as isize);
+        for_shell(centre, r2, reach2, |c, d| {
+            let dd = norm2(d);
+            let Some(i) = map.index(c) else {
+                return;
+            };
+            if owner[i] != NONE {
+                return;
+            }
+            let w = map.coords(c);
+            let padded = self.lbm.cell(w[0], w[1], w[2]) as u32;
+            let offset: [i16; 3] = std::array::from_fn(|a| (c[a] - anchor[a]) as i16);
+            for (q, &(cf, cc, off)) in steps.iter().enumerate().skip(1) {
+                let dc = d[0] * cf[0] + d[1] * cf[1] + d[2] * cf[2];
+                // the neighbour's centre d + c inside the sphere?
+                if dd + 2.0 * dc + cc >= r2 {
+                    continue;
+                }
+                let si = if inside {
+                    (i as isize + off) as usize
+                } else {
+                    let cq = D3Q19::C[q];
+                    let s = [
+                        c[0] + cq[0] as isize,
+                        c[1] + cq[1] as isize,
+                        c[2] + cq[2] as isize,
+                    ];
+                    let Some(si) = map.index(s) else {
+                        continue;
+                    };
+                    si
+                };
+                if owner[si] != p as u32 {
+                    continue;
+                }
+                links.push(LinkRecord {
+                    fluid: i as u32,
+                    solid: si as u32,
+                    padded,
+                    offset,
+                    q: q as u8,
+                });
+            }
+        });
+        links
+    }
+
+    /// The record of a link from fluid cell `f` into cell `s` of sphere `p` along c_q.
+    fn record(&self, p: usize, f: usize, s: usize, q: usize) -> LinkRecord {
+        let n = self.n;
+        let c = [f % n[0], (f / n[0]) % n[1], f / (n[0] * n[1])];
+        let d = self.offset(p, c);
+        let shift = self.anchor_shift(p);
+        LinkRecord {
+            fluid: f as u32,
+            solid: s as u32,
+            padded: self.lbm.cell(c[0], c[1], c[2]) as u32,
+            offset: std::array::from_fn(|a| (d[a] - 0.5 - shift[a]).round() as i16),
+            q: q as u8,
+        }
+    }
+
+    /// The interior index of the cell one step `c` from interior cell `i` (wrapped along
+    /// periodic axes), `None` beyond a wall.
+    fn step_cell(&self, i: usize, c: [i32; 3]) -> Option<usize> {
+        let n = self.n;
+        let x = [i % n[0], (i / n[0]) % n[1], i / (n[0] * n[1])];
+        let mut out = 0;
+        let stride = [1, n[0], n[0] * n[1]];
+        for a in 0..3 {
+            let m = n[a] as i64;
+            let mut v = x[a] as i64 + c[a] as i64;
+            if self.periodic[a] {
+                v = v.rem_euclid(m);
+            } else if !(0..m).contains(&v) {
+                return None;
+            }
+            out += v as usize * stride[a];
+        }
+        Some(out)
+    }
+
+    /// Sphere `p`'s anchor less its centre, by the nearest image: the centre of the fluid
+    /// cell of a link lies at offset + 1/2 + this from the sphere's centre.
+    fn anchor_shift(&self, p: usize) -> [f64; 3] {
+        self.nearest(std::array::from_fn(|a| {
+            self.anchor[p][a] as f64 - self.centre[p][a]
+        }))
     }
 
     /// The cells (linear indices) of sphere `p`'s radius around `x` that lie within `moved`
@@ -617,14 +914,8 @@ impl MovingSpheres {
     }
 
     /// The nearest periodic image of an offset.
-    fn nearest(&self, mut d: [f64; 3]) -> [f64; 3] {
-        for (a, x) in d.iter_mut().enumerate() {
-            if self.periodic[a] {
-                let l = self.n[a] as f64;
-                *x -= l * (*x / l).round();
-            }
-        }
-        d
+    fn nearest(&self, d: [f64; 3]) -> [f64; 3] {
+        nearest_image(d, self.n, self.periodic)
     }
 
     /// Offset of the centre of cell `c` from the centre of sphere `p` (nearest image).
@@ -633,41 +924,27 @@ impl MovingSpheres {
         self.nearest(d)
     }
 
-    /// The hydrodynamic force and torque on each sphere over the last sweep: the momentum
-    /// exchange of its links (recorded by the sweep's boundary fill) plus what the geometry
-    /// update before it gave the sphere through created and destroyed cells (lattice
-    /// units), into `force` and `torque`.
-    pub fn exchange(&mut self) {
-        let t0 = std::time::Instant::now();
-        let recorded = self.lbm.exchanged_link_populations();
-        for (f, t) in self.force.iter_mut().zip(self.torque.iter_mut()) {
-            *f = [0.0; 3];
-            *t = [0.0; 3];
-        }
-        if recorded.len() == self.link_owner.len() {
-            for (l, &[out, back]) in recorded.iter().enumerate() {
-                let p = self.link_owner[l] as usize;
-                let q = self.links[l].q;
-                let c = D3Q19::C[q];
-                let u = self.links[l].velocity;
-                let m = out + back - 2.0 * D3Q19::W[q];
-                let dm = out - back;
-                let fl: [f64; 3] = std::array::from_fn(|a| m * c[a] as f64 - dm * u[a]);
-                let tl = cross(self.lever[l], fl);
-                for a in 0..3 {
-                    self.force[p][a] += fl[a];
-                    self.torque[p][a] += tl[a];
-                }
-            }
-        }
-        for p in 0..self.force.len() {
+    /// One lattice step with the spheres' links, and the hydrodynamic force and torque on
+    /// each sphere over it: the momentum exchange of its links (summed in the same pass as
+    /// their bounce-back) plus what the geometry update before it gave the sphere through
+    /// created and destroyed cells (lattice units), into `force` and `torque`.
+    pub fn sweep(&mut self) -> Result<()> {
+        let frames = self.link_frames();
+        let links = SphereLinks {
+            records: &self.records,
+            frames: &frames,
+        };
+        let before = self.lbm.seconds_moving_links;
+        let sums = self.lbm.step_with_moving_links(&links)?;
+        self.seconds_exchange += self.lbm.seconds_moving_links - before;
+        for (p, (f, t)) in sums.into_iter().enumerate() {
             for a in 0..3 {
-                self.force[p][a] += self.transfer[p][a];
-                self.torque[p][a] += self.transfer_torque[p][a];
+                self.force[p][a] = f[a] + self.transfer[p][a];
+                self.torque[p][a] = t[a] + self.transfer_torque[p][a];
             }
         }
         self.clear_transfer();
-        self.seconds_exchange += t0.elapsed().as_secs_f64();
+        Ok(())
     }
 
     /// Forgets the momentum the last geometry update handed over (e.g. after placing
@@ -681,8 +958,7 @@ impl MovingSpheres {
     /// the external forces `external` (lattice units): sweep, exchange, rigid-body update,
     /// new geometry.
     pub fn step_free(&mut self, mass: &[f64], external: &[[f64; 3]]) -> Result<()> {
-        self.lbm.step();
-        self.exchange();
+        self.sweep()?;
         for p in 0..self.centre.len() {
             let m = mass[p];
             let d = 2.0 * self.radius[p];
@@ -707,8 +983,7 @@ impl MovingSpheres {
     /// One step of spheres moving with their given velocities (prescribed motion): the
     /// force is measured, the motion is not changed by it.
     pub fn step_prescribed(&mut self) -> Result<()> {
-        self.lbm.step();
-        self.exchange();
+        self.sweep()?;
         for p in 0..self.centre.len() {
             for a in 0..3 {
                 self.centre[p][a] += self.velocity[p][a];
@@ -775,6 +1050,95 @@ mod tests {
         );
         assert!(s.created > 50 && s.destroyed > 50);
         assert!(mean < 5e-3 * stokes, "{mean} vs {stokes}");
+    }
+
+    /// Every link of the lattice as (fluid cell, q, fraction, surface velocity), sorted.
+    fn link_table(s: &MovingSpheres) -> Vec<(u32, u8, f64, [f64; 3])> {
+        let frames = s.link_frames();
+        let mut t: Vec<(u32, u8, f64, [f64; 3])> = s
+            .records
+            .iter()
+            .enumerate()
+            .flat_map(|(p, list)| {
+                let f = &frames[p];
+                list.iter().map(move |r| {
+                    let t = f.fraction(r);
+                    (r.fluid, r.q, t, f.surface_velocity(f.point(r, t)))
+                })
+            })
+            .collect();
+        t.sort_by_key(|l| (l.0, l.1));
+        t
+    }
+
+    fn incremental_matches_a_fresh_build(
+        settings: LbmSettings,
+        centres: &[[f64; 3]],
+        radii: &[f64],
+        velocities: &[[f64; 3]],
+        steps: usize,
+    ) -> (u64, u64) {
+        let mut s = MovingSpheres::new(settings.clone(), centres, radii, velocities).unwrap();
+        s.omega[0] = [0.0, 0.003, -0.002];
+        for _ in 0..steps {
+            s.step_prescribed().unwrap();
+        }
+        let mut fresh = MovingSpheres::new(settings, &s.centre, radii, velocities).unwrap();
+        fresh.omega.clone_from(&s.omega);
+        assert!(s.owner == fresh.owner, "solid cells differ");
+        let (a, b) = (link_table(&s), link_table(&fresh));
+        assert_eq!(a.len(), b.len(), "link counts differ");
+        for (x, y) in a.iter().zip(&b) {
+            assert_eq!((x.0, x.1), (y.0, y.1), "links differ");
+            // the same crossing up to round-off (the offsets are taken from different
+            // anchors)
+            assert!((x.2 - y.2).abs() < 1e-12, "fraction {} vs {}", x.2, y.2);
+            assert!((0..3).all(|k| (x.3[k] - y.3[k]).abs() < 1e-14));
+        }
+        assert_eq!(s.lbm.fluid_cells(), fresh.lbm.fluid_cells());
+        (s.created, s.destroyed)
+    }
+
+    #[test]
+    fn links_kept_between_updates_equal_a_fresh_build() {
+        // spheres moving across the periodic faces and beside a wall (z), far enough to
+        // re-anchor (more than 8 cells), one of them rotating, never overlapping (where
+        // they overlap, a cell's owner depends on the history): after every step only the
+        // links at changed cells were rebuilt; the result must be exactly the links and
+        // solid cells a scan from scratch finds at the final positions
+        let mut settings = periodic(40, 0.8);
+        settings.cells = [40, 36, 30];
+        settings.boundaries[2] = [LbmBoundary::Wall { velocity: [0.0; 3] }; 2];
+        let (created, destroyed) = incremental_matches_a_fresh_build(
+            settings,
+            &[[3.2, 30.1, 15.3], [20.6, 12.2, 8.9], [30.1, 25.7, 21.4]],
+            &[4.3, 5.1, 3.6],
+            &[
+                [0.024, -0.022, 0.004],
+                [0.026, 0.001, 0.002],
+                [-0.027, 0.026, 0.0],
+            ],
+            400,
+        );
+        assert!(created > 500 && destroyed > 500, "{created} {destroyed}");
+        // two spheres in tandem two cells apart, closing in: the front one uncovers cells
+        // next to those the back one covers in the same update (12 times in this run)
+        incremental_matches_a_fresh_build(
+            periodic(32, 0.8),
+            &[[8.3, 16.2, 15.9], [18.6, 16.5, 16.1]],
+            &[4.0, 4.1],
+            &[[0.041, 0.002, 0.0], [0.037, 0.002, 0.0]],
+            400,
+        );
+        // a periodic box barely larger than the sphere: every offset is wrapped
+        let (created, _) = incremental_matches_a_fresh_build(
+            periodic(14, 0.8),
+            &[[7.1, 6.8, 7.4]],
+            &[4.5],
+            &[[0.021, -0.013, 0.017]],
+            300,
+        );
+        assert!(created > 100, "{created}");
     }
 
     #[test]

@@ -45,6 +45,21 @@ pub struct Bounce<T> {
     pub(crate) add_scale: f64,
 }
 
+impl<T: Real> Bounce<T> {
+    /// An entry that is overwritten before use.
+    pub(crate) fn placeholder() -> Bounce<T> {
+        Bounce {
+            target: 0,
+            source: 0,
+            second: 0,
+            w1: T::of(0.0),
+            w2: T::of(0.0),
+            add: T::of(0.0),
+            add_scale: 1.0,
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy)]
 pub struct Anti {
     target: usize,
@@ -66,9 +81,6 @@ pub struct Links<T> {
     /// the entries of `bounce` that end in an obstacle cell (the particles' links): always
     /// the last ones, in order
     pub obstacle: Vec<usize>,
-    /// per obstacle link, recorded by the last fill: f*_q(x) leaving the fluid cell and the
-    /// f_qbar(x, t + 1) that returns
-    pub exchange: Vec<[f64; 2]>,
 }
 
 /// The tag of a ghost cell outside the domain across the faces `outside` (axis, side):
@@ -102,7 +114,6 @@ impl<T: Real> Links<T> {
             bounce: Vec::new(),
             anti: Vec::new(),
             obstacle: Vec::new(),
-            exchange: Vec::new(),
         };
         // the obstacle links go after the face links, so that moving obstacles can replace
         // them without touching the rest (each target is written by one link: the order of
@@ -188,30 +199,10 @@ impl<T: Real> Links<T> {
 /// Fills the ghost layer and the solid cells' populations that the next sweep reads.
 pub(crate) fn fill<L: Lattice, T: Real>(lbm: &mut Lbm<L, T>) {
     periodic_copy(lbm);
-    let mut links = std::mem::take(&mut lbm.links);
-    // when asked, the obstacle links (the suffix) also record what they exchange: the
-    // population that leaves the fluid cell and the one that returns (the momentum
-    // exchange of this sweep)
-    let first = if lbm.record_exchange {
-        links
-            .obstacle
-            .first()
-            .copied()
-            .unwrap_or(links.bounce.len())
-    } else {
-        links.bounce.len()
-    };
-    let (faces, obstacles) = links.bounce.split_at(first);
-    links.exchange.resize(obstacles.len(), [0.0; 2]);
+    let links = std::mem::take(&mut lbm.links);
     if links.bounce.len() < 1 << 14 {
-        for b in faces {
+        for b in &links.bounce {
             lbm.f[b.target] = b.w1 * lbm.f[b.source] + b.w2 * lbm.f[b.second] + b.add;
-        }
-        for (b, e) in obstacles.iter().zip(links.exchange.iter_mut()) {
-            let out = lbm.f[b.source];
-            let back = b.w1 * out + b.w2 * lbm.f[b.second] + b.add;
-            lbm.f[b.target] = back;
-            *e = [out.f64(), back.f64()];
         }
     } else {
         // many links (particles): in parallel. Targets lie in solid or boundary cells, each
@@ -219,7 +210,7 @@ pub(crate) fn fill<L: Lattice, T: Real>(lbm: &mut Lbm<L, T>) {
         // no link writes, so the order does not matter.
         use rayon::prelude::*;
         let f = super::kernel::Dst(lbm.f.as_mut_ptr());
-        faces.par_chunks(4096).for_each(|chunk| {
+        links.bounce.par_chunks(4096).for_each(|chunk| {
             let f = &f;
             for b in chunk {
                 // SAFETY: see above; all indices lie inside the population buffer
@@ -229,21 +220,6 @@ pub(crate) fn fill<L: Lattice, T: Real>(lbm: &mut Lbm<L, T>) {
                 }
             }
         });
-        obstacles
-            .par_chunks(4096)
-            .zip(links.exchange.par_chunks_mut(4096))
-            .for_each(|(chunk, rec)| {
-                let f = &f;
-                for (b, e) in chunk.iter().zip(rec.iter_mut()) {
-                    // SAFETY: as above
-                    unsafe {
-                        let out = *f.0.add(b.source);
-                        let back = b.w1 * out + b.w2 * *f.0.add(b.second) + b.add;
-                        *f.0.add(b.target) = back;
-                        *e = [out.f64(), back.f64()];
-                    }
-                }
-            });
     }
     for a in &links.anti {
         if let Some(n1) = a.normal {

@@ -217,11 +217,23 @@ pub trait Real:
     fn f64(self) -> f64;
     /// self * a + b, rounded once (a hardware FMA where the caller's target has one)
     fn mul_add(self, a: Self, b: Self) -> Self;
+    /// Stores `v` at `ptr` as a relaxed atomic store (a plain store on x86-64 and AArch64):
+    /// threads that might write the same value concurrently do not race.
+    ///
+    /// # Safety
+    /// `ptr` must be valid for writes and aligned to the size of `Self`.
+    unsafe fn store_shared(ptr: *mut Self, v: Self);
 }
 
 impl Real for f64 {
     const ZERO: f64 = 0.0;
     const NAME: &'static str = "f64";
+    #[inline(always)]
+    unsafe fn store_shared(ptr: *mut f64, v: f64) {
+        // SAFETY: valid and aligned (caller)
+        unsafe { std::sync::atomic::AtomicU64::from_ptr(ptr as *mut u64) }
+            .store(v.to_bits(), std::sync::atomic::Ordering::Relaxed);
+    }
     #[inline(always)]
     fn of(x: f64) -> f64 {
         x
@@ -239,6 +251,12 @@ impl Real for f64 {
 impl Real for f32 {
     const ZERO: f32 = 0.0;
     const NAME: &'static str = "f32";
+    #[inline(always)]
+    unsafe fn store_shared(ptr: *mut f32, v: f32) {
+        // SAFETY: valid and aligned (caller)
+        unsafe { std::sync::atomic::AtomicU32::from_ptr(ptr as *mut u32) }
+            .store(v.to_bits(), std::sync::atomic::Ordering::Relaxed);
+    }
     #[inline(always)]
     fn of(x: f64) -> f32 {
         x as f32

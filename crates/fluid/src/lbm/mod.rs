@@ -136,9 +136,9 @@ pub struct Lbm<L: Lattice, T: Real> {
     isa: Isa,
     /// non-temporal stores: on for lattices too large for the caches
     pub stream_stores: bool,
-    /// record each obstacle link's populations in the boundary fill (moving obstacles
-    /// read their force from them: [`Lbm::exchanged_link_populations`])
-    pub record_exchange: bool,
+    /// wall seconds spent in the boundary fill and moving-link pass of
+    /// [`Lbm::step_with_moving_links`]
+    pub seconds_moving_links: f64,
     pub steps: u64,
     _lattice: std::marker::PhantomData<L>,
 }
@@ -223,7 +223,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
             links: boundary::Links::default(),
             isa: Isa::detect(),
             stream_stores: stream_by_default(2 * total * std::mem::size_of::<T>()),
-            record_exchange: false,
+            seconds_moving_links: 0.0,
             steps: 0,
             _lattice: std::marker::PhantomData,
         };
@@ -350,6 +350,11 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
     /// One time step: boundary links, then the fused stream-collide sweep.
     pub fn step(&mut self) {
         boundary::fill(self);
+        self.sweep();
+    }
+
+    /// The fused stream-collide sweep over the fluid cells, after the boundary fill.
+    fn sweep(&mut self) {
         let s = &self.settings;
         let tau_m = s.collision.tau_minus(s.tau);
         let (wp, wm) = (1.0 / s.tau, 1.0 / tau_m);

@@ -7,19 +7,20 @@
 //! - A cell the solid uncovers ("created" fluid node) is filled with the equilibrium at the
 //!   mean density of its fluid neighbours and the velocity of the solid there (Aidun, Lu &
 //!   Ding 1998, section 2.3); the caller takes that momentum from the particle.
-//! - The bounce-back links into the obstacles are replaced by the caller's: each names the
-//!   fluid cell, the direction into the solid, where along the link the surface lies
-//!   (interpolated bounce-back of Bouzidi, Firdaouss & Lallemand 2001, as for resting
-//!   obstacles) and the surface velocity there (Ladd's moving-wall term).
+//! - The bounce-back links into the obstacles are the caller's: each names the fluid cell,
+//!   the direction into the solid, where along the link the surface lies (interpolated
+//!   bounce-back of Bouzidi, Firdaouss & Lallemand 2001, as for resting obstacles) and the
+//!   surface velocity there (Ladd's moving-wall term). Either they replace the lattice's
+//!   obstacle links ([`Lbm::move_obstacles`]), or, for particles that move every step, the
+//!   caller hands them over afresh in each step ([`Lbm::step_with_moving_links`]), which
+//!   bounces them back and sums their momentum exchange in the same pass.
 //!
 //! Tags, the periodic ghost images of the changed cells and the runs of fluid cells are
-//! updated in place; the face links are kept. When `Lbm::record_exchange` is on, each
-//! sweep's boundary fill records per obstacle link the f*_q(x) leaving the fluid cell and
-//! the f_qbar(x, t + 1) returning: the momentum exchange of that sweep.
+//! updated in place; the face links are kept.
 
 use super::boundary::Bounce;
 use super::lattice::{Lattice, Real};
-use super::{FLUID, GHOST, Lbm, LbmBoundary, OBSTACLE, equilibrium};
+use super::{FLUID, GHOST, Lbm, LbmBoundary, OBSTACLE, boundary, equilibrium};
 use granflow_core::{Error, Result};
 use rayon::prelude::*;
 
@@ -34,6 +35,58 @@ pub struct ObstacleLink {
     pub fraction: f64,
     /// the surface velocity there, lattice units
     pub velocity: [f64; 3],
+}
+
+/// A bounce-back link given by the padded index of its fluid cell ([`Lbm::cell`]): the form
+/// for links refreshed every step, which skips the conversion from coordinates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PaddedLink {
+    /// padded index of the fluid cell
+    pub cell: usize,
+    /// the velocity index pointing from the fluid cell into the obstacle
+    pub q: usize,
+    /// where along the link the surface lies, as a fraction (0, 1] of c_q
+    pub fraction: f64,
+    /// the surface velocity there, lattice units
+    pub velocity: [f64; 3],
+}
+
+/// Obstacle links that the caller supplies afresh at every step, bounced back and exchanged
+/// in one pass ([`Lbm::step_with_moving_links`]): the surfaces of moving particles, whose
+/// crossing points and surface velocities change every step. The links come in groups (one
+/// per particle), each summed into one `Sum` (its force and torque).
+pub trait MovingLinks: Sync {
+    /// what the exchange of one group adds up to
+    type Sum: Send + Default;
+    /// what a link hands from [`MovingLinks::link`] to [`MovingLinks::exchange`]
+    type Lever: Copy;
+    fn groups(&self) -> usize;
+    fn group_len(&self, g: usize) -> usize;
+    /// The k-th link of group g, at this step. No link may appear twice.
+    fn link(&self, g: usize, k: usize) -> (PaddedLink, Self::Lever);
+    /// Adds what one link exchanged in this sweep: f*_q(x) leaving the fluid cell (`out`)
+    /// and the f_qbar(x, t + 1) returning (`back`), lattice units.
+    fn exchange(
+        &self,
+        link: &PaddedLink,
+        lever: &Self::Lever,
+        out: f64,
+        back: f64,
+        sum: &mut Self::Sum,
+    );
+}
+
+/// A hint to bring the cache line of `p` in (no effect on the result; a no-op where the
+/// target has no prefetch instruction).
+#[inline(always)]
+fn prefetch<T>(p: *const T) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: a prefetch never faults, whatever the address
+    unsafe {
+        std::arch::x86_64::_mm_prefetch(p as *const i8, std::arch::x86_64::_MM_HINT_T0)
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = p;
 }
 
 /// One cell that changes kind.
@@ -61,6 +114,14 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         changes: &[CellChange],
         links: &[ObstacleLink],
     ) -> Result<Vec<(f64, [f64; 3])>> {
+        let exchanged = self.move_obstacle_cells(changes)?;
+        self.set_obstacle_links(links).map(|()| exchanged)
+    }
+
+    /// Applies `changes` as [`Lbm::move_obstacles`] does, leaving the obstacle links to the
+    /// caller (which must set them before the next step: a link into a cell uncovered here
+    /// would write into the fluid).
+    pub fn move_obstacle_cells(&mut self, changes: &[CellChange]) -> Result<Vec<(f64, [f64; 3])>> {
         let n = self.settings.cells;
         let inside = |c: &[usize; 3]| (0..3).all(|a| c[a] < n[a]);
         let mut exchanged = Vec::with_capacity(changes.len());
@@ -131,7 +192,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         if !changes.is_empty() {
             self.rebuild_runs();
         }
-        self.set_obstacle_links(links).map(|()| exchanged)
+        Ok(exchanged)
     }
 
     /// Sets the tag of interior cell `cell` and of its images in the periodic ghost layers.
@@ -173,21 +234,12 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         let first = all.obstacle.first().copied().unwrap_or(all.bounce.len());
         all.bounce.truncate(first);
         all.obstacle.clear();
-        all.exchange.clear();
         let failed = std::sync::atomic::AtomicBool::new(false);
         let this = &*self;
         let build = |l: &ObstacleLink| {
             this.obstacle_bounce(l).unwrap_or_else(|_| {
                 failed.store(true, std::sync::atomic::Ordering::Relaxed);
-                Bounce {
-                    target: 0,
-                    source: 0,
-                    second: 0,
-                    w1: T::of(0.0),
-                    w2: T::of(0.0),
-                    add: T::of(0.0),
-                    add_scale: 1.0,
-                }
+                Bounce::placeholder()
             })
         };
         if links.len() < 4096 {
@@ -221,36 +273,114 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
                 format!("cell {:?}, direction {}", l.cell, l.q),
             ));
         }
-        let cell = self.cell(l.cell[0], l.cell[1], l.cell[2]);
-        let solid = self.neighbour(cell, l.q);
-        if self.tag[cell] != FLUID || self.tag[solid] != OBSTACLE {
-            return Err(Error::unstable(
-                "an obstacle link that does not join a fluid cell to an obstacle",
-                format!("cell {:?}, direction {}", l.cell, l.q),
-            ));
+        self.padded_bounce(&PaddedLink {
+            cell: self.cell(l.cell[0], l.cell[1], l.cell[2]),
+            q: l.q,
+            fraction: l.fraction,
+            velocity: l.velocity,
+        })
+    }
+
+    /// [`Lbm::obstacle_bounce`] of a link given by its padded cell.
+    #[inline]
+    fn padded_bounce(&self, l: &PaddedLink) -> Result<Bounce<T>> {
+        let (cell, q) = (l.cell, l.q);
+        // a fluid tag lies only on interior cells, whose neighbours are all in the lattice
+        if q == 0 || q >= L::Q || self.tag.get(cell) != Some(&FLUID) {
+            return Err(self.link_error(l));
         }
-        let (second, w1, w2, scale) = self.interpolated_bounce(cell, l.q, l.fraction);
+        let solid = self.neighbour(cell, q);
+        if self.tag[solid] != OBSTACLE {
+            return Err(self.link_error(l));
+        }
+        let (second, w1, w2, scale) = self.interpolated_bounce(cell, q, l.fraction);
         Ok(Bounce {
-            target: L::opposite(l.q) * self.plane + solid,
-            source: l.q * self.plane + cell,
+            target: L::opposite(q) * self.plane + solid,
+            source: q * self.plane + cell,
             second,
             w1: T::of(w1),
             w2: T::of(w2),
-            add: T::of(Self::wall_term(l.q, l.velocity, scale)),
+            add: T::of(Self::wall_term(q, l.velocity, scale)),
             add_scale: scale,
         })
     }
 
-    /// For each obstacle link, in order, what the last sweep exchanged across it:
-    /// f*_q(x) leaving the fluid cell and f_qbar(x, t + 1) returning (lattice units),
-    /// recorded by the boundary fill when `record_exchange` is on (empty otherwise, before
-    /// the first step, and after a change of the links until the next step).
-    pub fn exchanged_link_populations(&self) -> &[[f64; 2]] {
-        if self.links.exchange.len() == self.links.obstacle.len() {
-            &self.links.exchange
+    fn link_error(&self, l: &PaddedLink) -> Error {
+        let fluid = self.tag.get(l.cell) == Some(&FLUID);
+        let place = if fluid {
+            format!("cell {:?}", self.interior_of(l.cell))
         } else {
-            &[]
-        }
+            format!("padded cell {}", l.cell)
+        };
+        Error::unstable(
+            "an obstacle link that does not join a fluid cell to an obstacle",
+            format!("{place}, direction {}", l.q),
+        )
+    }
+
+    /// One time step with moving obstacle links: the boundary fill, then every link of
+    /// `links` bounced back (Bouzidi's interpolation with Ladd's moving-wall term, as
+    /// [`Lbm::set_obstacle_links`] builds them) and exchanged in one pass, groups in
+    /// parallel, then the stream-collide sweep. Returns each group's sum.
+    ///
+    /// An invalid link (not from a fluid cell into an obstacle cell) stops the step before
+    /// the sweep with an error that names it.
+    pub fn step_with_moving_links<M: MovingLinks>(&mut self, links: &M) -> Result<Vec<M::Sum>> {
+        let t0 = std::time::Instant::now();
+        boundary::fill(self);
+        let groups = links.groups();
+        let total: usize = (0..groups).map(|g| links.group_len(g)).sum();
+        let f = super::kernel::Dst(self.f.as_mut_ptr());
+        let this = &*self;
+        let group = |g: usize| -> Result<M::Sum> {
+            let f = &f;
+            let mut sum = M::Sum::default();
+            // in blocks: first every link's entry (arithmetic only), then the populations
+            // of the whole block (independent loads, many in flight at once), then the
+            // exchange; a link's arithmetic between its loads would leave one or two
+            // cache misses in flight at a time
+            const BLOCK: usize = 64;
+            let len = links.group_len(g);
+            let mut block: Vec<(PaddedLink, M::Lever, Bounce<T>)> = Vec::with_capacity(BLOCK);
+            let mut exchanged = [(0.0f64, 0.0f64); BLOCK];
+            for first in (0..len).step_by(BLOCK) {
+                block.clear();
+                for k in first..len.min(first + BLOCK) {
+                    let (l, lever) = links.link(g, k);
+                    let b = this.padded_bounce(&l)?;
+                    // ask for the block's populations while the rest of it is computed
+                    prefetch(f.0.wrapping_add(b.source));
+                    prefetch(f.0.wrapping_add(b.second));
+                    prefetch(f.0.wrapping_add(b.target));
+                    block.push((l, lever, b));
+                }
+                for ((_, _, b), e) in block.iter().zip(exchanged.iter_mut()) {
+                    // SAFETY: a valid link's indices lie in the population buffer; its
+                    // source and second are fluid or periodic ghost populations, which no
+                    // link writes, and its target an obstacle population, written only by
+                    // links (shared stores, so that even a link given twice does not race)
+                    unsafe {
+                        let out = *f.0.add(b.source);
+                        let back = b.w1 * out + b.w2 * *f.0.add(b.second) + b.add;
+                        T::store_shared(f.0.add(b.target), back);
+                        *e = (out.f64(), back.f64());
+                    }
+                }
+                for ((l, lever, _), &(out, back)) in block.iter().zip(&exchanged) {
+                    links.exchange(l, lever, out, back, &mut sum);
+                }
+            }
+            Ok(sum)
+        };
+        let sums: Result<Vec<M::Sum>> = if total < 4096 {
+            (0..groups).map(group).collect()
+        } else {
+            (0..groups).into_par_iter().map(group).collect()
+        };
+        let sums = sums?;
+        self.seconds_moving_links += t0.elapsed().as_secs_f64();
+        self.sweep();
+        Ok(sums)
     }
 
     /// Number of fluid cells in the interior.
@@ -261,7 +391,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
 
 #[cfg(test)]
 mod tests {
-    use super::super::lattice::D3Q19;
+    use super::super::lattice::{D3Q19, Lattice};
     use super::super::{Collision, LbmSettings};
     use super::*;
 
@@ -308,6 +438,119 @@ mod tests {
         assert!((rho - out[0].0).abs() < 1e-14);
         assert!((0..3).all(|a| (v[a] - u[a]).abs() < 1e-14), "{v:?}");
         assert_eq!(l.fluid_cells(), 216);
+    }
+
+    /// Links handed over per step: one group of the given links, summing out + back.
+    struct Given(Vec<PaddedLink>);
+
+    impl MovingLinks for Given {
+        type Sum = f64;
+        type Lever = ();
+        fn groups(&self) -> usize {
+            1
+        }
+        fn group_len(&self, _: usize) -> usize {
+            self.0.len()
+        }
+        fn link(&self, _: usize, k: usize) -> (PaddedLink, ()) {
+            (self.0[k], ())
+        }
+        fn exchange(&self, _: &PaddedLink, _: &(), out: f64, back: f64, sum: &mut f64) {
+            *sum += out + back;
+        }
+    }
+
+    #[test]
+    fn links_given_per_step_bounce_back_as_stored_links_do() {
+        // a 2 x 2 x 2 block of solid cells in a sheared fluid, every link into it with its
+        // own fraction (both sides of 1/2) and wall velocity: stepping with the links handed
+        // over per step gives the same bits as storing them in the lattice, and the summed
+        // exchange equals f*_q(x) + f_qbar(x, t + 1) over the stored links
+        let setup = || {
+            let mut l = lattice(8);
+            l.set_equilibrium(&|c| (1.0 + 0.002 * c[2] as f64, [0.01 * c[1] as f64, 0.0, 0.003]));
+            l.step();
+            l
+        };
+        let block: Vec<[usize; 3]> = (0..8)
+            .map(|i| [3 + i % 2, 3 + (i / 2) % 2, 3 + i / 4])
+            .collect();
+        let changes: Vec<CellChange> = block
+            .iter()
+            .map(|&cell| CellChange::Cover { cell })
+            .collect();
+        let inside = |c: [isize; 3]| (0..3).all(|a| (3..5).contains(&c[a]));
+        let mut links = Vec::new();
+        for k in 2..6 {
+            for j in 2..6 {
+                for i in 2..6 {
+                    let x = [i as isize, j as isize, k as isize];
+                    if inside(x) {
+                        continue;
+                    }
+                    for q in 1..19 {
+                        let c = D3Q19::C[q];
+                        if inside([
+                            x[0] + c[0] as isize,
+                            x[1] + c[1] as isize,
+                            x[2] + c[2] as isize,
+                        ]) {
+                            let n = links.len() as f64;
+                            links.push(ObstacleLink {
+                                cell: [i, j, k],
+                                q,
+                                fraction: 0.1 + 0.8 * ((0.37 * n) % 1.0),
+                                velocity: [0.002 * (n % 3.0), -0.001, 0.0005 * (n % 5.0)],
+                            });
+                        }
+                    }
+                }
+            }
+        }
+        assert!(
+            links.len() > 50 && links.iter().any(|l| l.fraction < 0.5),
+            "{}",
+            links.len()
+        );
+        let mut stored = setup();
+        stored.move_obstacles(&changes, &links).unwrap();
+        let mut expected = 0.0;
+        stored.obstacle_exchange(&mut |_, _, m| expected += m);
+        stored.step();
+        let mut given = setup();
+        given.move_obstacle_cells(&changes).unwrap();
+        let padded = Given(
+            links
+                .iter()
+                .map(|l| PaddedLink {
+                    cell: given.cell(l.cell[0], l.cell[1], l.cell[2]),
+                    q: l.q,
+                    fraction: l.fraction,
+                    velocity: l.velocity,
+                })
+                .collect(),
+        );
+        let sums = given.step_with_moving_links(&padded).unwrap();
+        assert_eq!(
+            sums[0].to_bits(),
+            expected.to_bits(),
+            "{} vs {expected}",
+            sums[0]
+        );
+        let (a, b) = (stored.fields(), given.fields());
+        let bits =
+            |v: &Vec<[f64; 3]>| -> Vec<u64> { v.iter().flatten().map(|x| x.to_bits()).collect() };
+        assert_eq!(bits(&a.1), bits(&b.1));
+        // a link out of a solid cell is refused, naming it
+        let bad = Given(vec![PaddedLink {
+            cell: given.cell(3, 3, 3),
+            ..padded.0[0]
+        }]);
+        let err = given.step_with_moving_links(&bad).unwrap_err().to_string();
+        assert!(
+            err.contains("[3, 3, 3]") || err.contains("padded cell"),
+            "{err}"
+        );
     }
 
     #[test]
