@@ -437,6 +437,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
     /// c_q into a wall at `frac` (clamped to (0, 1]) of the link: the second population's
     /// index, its weights w1 (on f*_q(cell)) and w2, and the factor of the moving-wall term
     /// (see [`Lbm::set_obstacle_wall_distance`]).
+    #[inline(always)]
     pub(crate) fn interpolated_bounce(
         &self,
         cell: usize,
@@ -466,13 +467,14 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
     /// Ladd's moving-wall term of a link along c_q into a wall moving at `u` (lattice
     /// units), times the interpolation's factor `scale`: 6 w_q (c_qbar . u) scale, the
     /// returning population moving along c_qbar = -c_q.
+    #[inline(always)]
     pub(crate) fn wall_term(q: usize, u: [f64; 3], scale: f64) -> f64 {
         let cu: f64 = (0..3).map(|a| -(L::C[q][a] as f64) * u[a]).sum();
         6.0 * L::W[q] * cu * scale
     }
 
     /// The padded cell one step along c_q from padded cell `p`.
-    #[inline]
+    #[inline(always)]
     pub(crate) fn neighbour(&self, p: usize, q: usize) -> usize {
         let c = L::C[q];
         let st = self.strides;

@@ -282,7 +282,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
     }
 
     /// [`Lbm::obstacle_bounce`] of a link given by its padded cell.
-    #[inline]
+    #[inline(always)]
     fn padded_bounce(&self, l: &PaddedLink) -> Result<Bounce<T>> {
         let (cell, q) = (l.cell, l.q);
         // a fluid tag lies only on interior cells, whose neighbours are all in the lattice
@@ -305,6 +305,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         })
     }
 
+    #[cold]
     fn link_error(&self, l: &PaddedLink) -> Error {
         let fluid = self.tag.get(l.cell) == Some(&FLUID);
         let place = if fluid {
