@@ -473,37 +473,88 @@ pub unsafe fn sweep_avx512<L: Lattice, T: Real, const W: usize>(
     }
 }
 
+/// The sweep compiled for AVX2: chunks of one 32-byte vector, plain stores, and no fused
+/// multiply-add (`a * b + c` stays two roundings), so that it gives the portable kernel's
+/// bits.
+///
+/// # Safety
+/// As [`sweep_runs`], and the CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+pub unsafe fn sweep_avx2<L: Lattice, T: Real, const W: usize>(
+    runs: &[Run],
+    src: &[T],
+    dst: Dst<T>,
+    plane: usize,
+    offsets: &[usize; QMAX],
+    k: &Coefficients<T>,
+) {
+    unsafe { sweep_operator::<L, T, W, PLAIN>(false, runs, src, dst, plane, offsets, k) }
+}
+
 /// The widest instruction set this CPU offers for the kernel.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Isa {
     Avx512,
+    Avx2,
     Baseline,
 }
 
 impl Isa {
-    /// AVX-512 where the CPU has it (`GRANFLOW_ISA=baseline` forces the portable kernel).
+    /// AVX-512 where the CPU has it, else AVX2 (`GRANFLOW_ISA=baseline` or `avx2` caps it).
     pub fn detect() -> Isa {
         #[cfg(target_arch = "x86_64")]
         {
-            if std::env::var("GRANFLOW_ISA").as_deref() != Ok("baseline")
-                && is_x86_feature_detected!("avx512f")
-            {
+            let cap = std::env::var("GRANFLOW_ISA");
+            let cap = cap.as_deref();
+            if cap != Ok("baseline") && cap != Ok("avx2") && is_x86_feature_detected!("avx512f") {
                 return Isa::Avx512;
+            }
+            if cap != Ok("baseline") && is_x86_feature_detected!("avx2") {
+                return Isa::Avx2;
             }
         }
         Isa::Baseline
     }
 
+    /// Whether this CPU can run the kernel compiled for `self`.
+    pub fn available(self) -> bool {
+        match self {
+            Isa::Baseline => true,
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => is_x86_feature_detected!("avx2"),
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => is_x86_feature_detected!("avx512f"),
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => false,
+        }
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             Isa::Avx512 => "avx512",
+            Isa::Avx2 => "avx2",
             Isa::Baseline => "baseline",
         }
     }
 }
 
+/// Cells per chunk of the sweep for `isa` and values of `size` bytes (as [`sweep`] picks).
+pub fn chunk_width(isa: Isa, size: usize) -> usize {
+    let single = size == 4;
+    match (isa, single) {
+        (Isa::Avx512, false) => 8,
+        (Isa::Avx512, true) => 16,
+        (Isa::Avx2, false) => 4,
+        (Isa::Avx2, true) => 8,
+        (_, false) => 2,
+        (_, true) => 4,
+    }
+}
+
 /// Sweeps `runs` with the chosen instruction set: chunks of one cache line (8 f64 or
-/// 16 f32) on AVX-512, of one 16-byte vector on the portable path.
+/// 16 f32) on AVX-512, of one 32-byte vector on AVX2, of one 16-byte vector on the portable
+/// path.
 ///
 /// # Safety
 /// As [`sweep_runs`]; `isa` must come from [`Isa::detect`].
@@ -530,6 +581,10 @@ pub unsafe fn sweep<L: Lattice, T: Real>(
             (Isa::Avx512, true) => {
                 sweep_avx512::<L, T, 16>(stream, runs, src, dst, plane, offsets, k)
             }
+            #[cfg(target_arch = "x86_64")]
+            (Isa::Avx2, false) => sweep_avx2::<L, T, 4>(runs, src, dst, plane, offsets, k),
+            #[cfg(target_arch = "x86_64")]
+            (Isa::Avx2, true) => sweep_avx2::<L, T, 8>(runs, src, dst, plane, offsets, k),
             (_, false) => {
                 sweep_operator::<L, T, 2, PLAIN>(false, runs, src, dst, plane, offsets, k)
             }

@@ -130,6 +130,8 @@ pub struct Lbm<L: Lattice, T: Real> {
     /// interior obstacle cells (i + nx (j + ny k))
     obstacle: Vec<bool>,
     runs: Vec<Run>,
+    /// what the sweep updates: the runs widened to whole chunks ([`Lbm::rebuild_sweep_runs`])
+    sweep_runs: Vec<Run>,
     interior_fluid_cells: usize,
     pub(crate) links: boundary::Links<T>,
     offsets: [usize; 27],
@@ -219,6 +221,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
             tag: vec![FLUID; cells],
             obstacle: vec![false; n_int],
             runs: Vec::new(),
+            sweep_runs: Vec::new(),
             interior_fluid_cells: 0,
             links: boundary::Links::default(),
             isa: Isa::detect(),
@@ -230,6 +233,21 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         lbm.build_topology();
         lbm.set_equilibrium(&|_| (1.0, [0.0; 3]));
         Ok(lbm)
+    }
+
+    /// Runs the sweep compiled for `isa` (by default the widest this CPU has); an
+    /// instruction set the CPU lacks is refused.
+    pub fn set_isa(&mut self, isa: Isa) -> Result<()> {
+        if !isa.available() {
+            return Err(Error::input(
+                "GRANFLOW_ISA",
+                isa.name(),
+                "this CPU does not have that instruction set",
+            ));
+        }
+        self.isa = isa;
+        self.rebuild_sweep_runs();
+        Ok(())
     }
 
     /// Padded index of interior cell (i, j, k).
@@ -331,6 +349,37 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
             }
         }
         self.interior_fluid_cells = self.runs.iter().map(|r| r.len).sum();
+        self.rebuild_sweep_runs();
+    }
+
+    /// The runs the sweep updates: the fluid runs widened to whole vector chunks (within
+    /// the row's interior) and merged where they then touch, so that runs broken by
+    /// obstacles cost no single-cell updates at their ends. The obstacle cells a chunk then
+    /// covers get populations that nothing reads: a fluid cell pulls from an obstacle only
+    /// the populations the boundary links write before each sweep, and diagnostics and
+    /// cell changes read fluid cells only.
+    fn rebuild_sweep_runs(&mut self) {
+        let w = kernel::chunk_width(self.isa, std::mem::size_of::<T>());
+        debug_assert!(self.first[0].is_multiple_of(w) && self.strides[1].is_multiple_of(w));
+        let n0 = self.settings.cells[0];
+        self.sweep_runs.clear();
+        let mut row_end = 0;
+        for r in &self.runs {
+            // rows start on a cache line (a multiple of w): align within the row
+            let row = r.start - r.start % self.strides[1] + self.first[0];
+            let (start, end) = (r.start - (r.start - row) % w, r.start + r.len);
+            let end = (end.div_ceil(w) * w).min(row + n0);
+            match self.sweep_runs.last_mut() {
+                Some(last) if row_end == row + n0 && start <= last.start + last.len => {
+                    last.len = end - last.start;
+                }
+                _ => self.sweep_runs.push(Run {
+                    start,
+                    len: end - start,
+                }),
+            }
+            row_end = row + n0;
+        }
     }
 
     /// Sets every fluid cell to the equilibrium of `init([i, j, k]) = (density, velocity)`
@@ -369,7 +418,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         };
         let dst = Dst(self.scratch.as_mut_ptr());
         let (src, plane, offsets, isa) = (&self.f[..], self.plane, &self.offsets, self.isa);
-        let per_task = (self.runs.len() / (8 * rayon::current_num_threads())).max(1);
+        let per_task = (self.sweep_runs.len() / (8 * rayon::current_num_threads())).max(1);
         let stream = self.stream_stores;
         let sweep = |runs: &[Run]| {
             // SAFETY: the runs are disjoint sets of interior cells, each written by one task;
@@ -378,9 +427,9 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         };
         // small lattices are not worth the threads' start-up
         if self.interior_fluid_cells < 1 << 15 {
-            sweep(&self.runs);
+            sweep(&self.sweep_runs);
         } else {
-            self.runs.par_chunks(per_task).for_each(sweep);
+            self.sweep_runs.par_chunks(per_task).for_each(sweep);
         }
         std::mem::swap(&mut self.f, &mut self.scratch);
         self.steps += 1;

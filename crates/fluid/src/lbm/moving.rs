@@ -555,6 +555,65 @@ mod tests {
     }
 
     #[test]
+    fn widened_runs_cover_each_fluid_cell_once_in_whole_chunks() {
+        // the sweep's runs: every fluid cell in exactly one, none outside the interior of
+        // its row, none overlapping, each starting on a chunk boundary, for every
+        // instruction set this CPU has, in f64 and f32, after cells change
+        fn check<T: Real>(l: &mut Lbm<D3Q19, T>) {
+            for isa in [
+                super::super::kernel::Isa::Baseline,
+                super::super::kernel::Isa::Avx2,
+                super::super::kernel::Isa::Avx512,
+            ] {
+                if l.set_isa(isa).is_err() {
+                    continue;
+                }
+                let w = super::super::kernel::chunk_width(isa, std::mem::size_of::<T>());
+                let mut count = vec![0u8; l.tag.len()];
+                for r in &l.sweep_runs {
+                    assert_eq!(r.start % w, 0, "{isa:?}: run at {}", r.start);
+                    for c in &mut count[r.start..r.start + r.len] {
+                        *c += 1;
+                    }
+                }
+                let n = l.settings.cells;
+                for k in 0..n[2] {
+                    for j in 0..n[1] {
+                        for i in 0..n[0] {
+                            let c = l.cell(i, j, k);
+                            assert!(count[c] <= 1, "{isa:?}: cell {c} swept twice");
+                            if l.tag[c] == FLUID {
+                                assert_eq!(count[c], 1, "{isa:?}: fluid cell {c} not swept");
+                            }
+                            count[c] = 0;
+                        }
+                    }
+                }
+                assert!(
+                    count.iter().all(|&x| x == 0),
+                    "{isa:?}: a cell outside the interior swept"
+                );
+            }
+        }
+        let mut l = lattice(21);
+        let holes: Vec<CellChange> = (0..60)
+            .map(|i| CellChange::Cover {
+                cell: [(7 * i) % 21, (3 * i) % 21, (5 * i + i / 7) % 21],
+            })
+            .collect::<Vec<_>>();
+        let mut seen = std::collections::HashSet::new();
+        let holes: Vec<CellChange> = holes
+            .into_iter()
+            .filter(|h| matches!(h, CellChange::Cover { cell } if seen.insert(*cell)))
+            .collect();
+        l.move_obstacle_cells(&holes).unwrap();
+        check(&mut l);
+        let mut single = Lbm::<D3Q19, f32>::new(l.settings.clone()).unwrap();
+        single.move_obstacle_cells(&holes).unwrap();
+        check(&mut single);
+    }
+
+    #[test]
     fn periodic_images_follow_the_cell() {
         // a corner cell covered: its seven ghost images turn solid, and a link across the
         // periodic corner into it is accepted; uncovered, they are ghosts again
