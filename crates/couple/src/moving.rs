@@ -17,10 +17,12 @@
 //!   V by forward Euler and the centre by the trapezoidal rule (as Aidun et al.; measured
 //!   stable down to the density ratio 1.16 of ten Cate et al.'s 2002 experiment).
 //!
-//! Each step: sweep (whose boundary fill records each link's exchange), force, rigid-body
-//! update, new geometry. The geometry update scans, per sphere, only the thin shells where a
-//! cell can change or touch the surface; a cell inside two overlapping spheres stays solid
-//! and goes to the lower index.
+//! Each step: sweep with the links (their bounce-back and momentum exchange in one pass,
+//! [`Lbm::step_with_moving_links`]), rigid-body update, new geometry. The geometry update
+//! scans, per sphere, only the thin shells where a cell can change; a cell inside two
+//! overlapping spheres stays solid and stays with the sphere that held it (the lower index
+//! when both cover it at once). The links are kept between updates: only those at cells
+//! whose owner changed are dropped or found anew.
 
 use crate::ibm::cross;
 use granflow_core::{Error, Result};

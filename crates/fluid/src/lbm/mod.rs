@@ -130,6 +130,8 @@ pub struct Lbm<L: Lattice, T: Real> {
     /// interior obstacle cells (i + nx (j + ny k))
     obstacle: Vec<bool>,
     runs: Vec<Run>,
+    /// per row j + ny k of the interior, the index of its first run (and the run count last)
+    row_first: Vec<usize>,
     /// what the sweep updates: the runs widened to whole chunks ([`Lbm::rebuild_sweep_runs`])
     sweep_runs: Vec<Run>,
     interior_fluid_cells: usize,
@@ -221,6 +223,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
             tag: vec![FLUID; cells],
             obstacle: vec![false; n_int],
             runs: Vec::new(),
+            row_first: Vec::new(),
             sweep_runs: Vec::new(),
             interior_fluid_cells: 0,
             links: boundary::Links::default(),
@@ -327,29 +330,73 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
     /// The runs of fluid cells along x, from the tags.
     fn rebuild_runs(&mut self) {
         let n = self.settings.cells;
-        self.runs.clear();
-        for k in 0..n[2] {
-            for j in 0..n[1] {
-                let row = self.cell(0, j, k);
-                let mut i = 0;
-                while i < n[0] {
-                    if self.tag[row + i] != FLUID {
-                        i += 1;
-                        continue;
-                    }
-                    let start = i;
-                    while i < n[0] && self.tag[row + i] == FLUID {
-                        i += 1;
-                    }
-                    self.runs.push(Run {
-                        start: row + start,
-                        len: i - start,
-                    });
-                }
-            }
+        let mut runs = std::mem::take(&mut self.runs);
+        runs.clear();
+        self.row_first.clear();
+        for r in 0..n[1] * n[2] {
+            self.row_first.push(runs.len());
+            self.scan_row(r, &mut runs);
         }
+        self.row_first.push(runs.len());
+        self.runs = runs;
         self.interior_fluid_cells = self.runs.iter().map(|r| r.len).sum();
         self.rebuild_sweep_runs();
+    }
+
+    /// The runs of the rows `rows` (j + ny k, any order) rebuilt from the tags, the others
+    /// kept: after a few cells changed.
+    fn rebuild_rows(&mut self, rows: &mut Vec<usize>) {
+        rows.sort_unstable();
+        rows.dedup();
+        let mut runs = Vec::with_capacity(self.runs.len() + rows.len());
+        let mut first = Vec::with_capacity(self.row_first.len());
+        let mut next = 0;
+        for &r in rows.iter() {
+            // the rows before r as they were, their starts shifted
+            let shift = runs.len() as isize - self.row_first[next] as isize;
+            first.extend(
+                self.row_first[next..r]
+                    .iter()
+                    .map(|&f| (f as isize + shift) as usize),
+            );
+            runs.extend_from_slice(&self.runs[self.row_first[next]..self.row_first[r]]);
+            first.push(runs.len());
+            self.scan_row(r, &mut runs);
+            next = r + 1;
+        }
+        let shift = runs.len() as isize - self.row_first[next] as isize;
+        first.extend(
+            self.row_first[next..]
+                .iter()
+                .map(|&f| (f as isize + shift) as usize),
+        );
+        runs.extend_from_slice(&self.runs[self.row_first[next]..]);
+        self.runs = runs;
+        self.row_first = first;
+        self.interior_fluid_cells = self.runs.iter().map(|r| r.len).sum();
+        self.rebuild_sweep_runs();
+    }
+
+    /// Appends the fluid runs of row `r` = j + ny k to `out`.
+    fn scan_row(&self, r: usize, out: &mut Vec<Run>) {
+        let n = self.settings.cells;
+        let row = self.cell(0, r % n[1], r / n[1]);
+        let tags = &self.tag[row..row + n[0]];
+        let mut i = 0;
+        while i < n[0] {
+            if tags[i] != FLUID {
+                i += 1;
+                continue;
+            }
+            let start = i;
+            while i < n[0] && tags[i] == FLUID {
+                i += 1;
+            }
+            out.push(Run {
+                start: row + start,
+                len: i - start,
+            });
+        }
     }
 
     /// The runs the sweep updates: the fluid runs widened to whole vector chunks (within

@@ -189,8 +189,16 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
             self.obstacle[cell[0] + n[0] * (cell[1] + n[1] * cell[2])] = solid;
             self.retag(cell, solid);
         }
-        if !changes.is_empty() {
-            self.rebuild_runs();
+        let mut rows: Vec<usize> = changes
+            .iter()
+            .map(|ch| match *ch {
+                CellChange::Cover { cell } | CellChange::Uncover { cell, .. } => {
+                    cell[1] + n[1] * cell[2]
+                }
+            })
+            .collect();
+        if !rows.is_empty() {
+            self.rebuild_rows(&mut rows);
         }
         Ok(exchanged)
     }
@@ -558,7 +566,8 @@ mod tests {
     fn widened_runs_cover_each_fluid_cell_once_in_whole_chunks() {
         // the sweep's runs: every fluid cell in exactly one, none outside the interior of
         // its row, none overlapping, each starting on a chunk boundary, for every
-        // instruction set this CPU has, in f64 and f32, after cells change
+        // instruction set this CPU has, in f64 and f32, after cells change (and the rows
+        // rebuilt alone after a change equal a rebuild of all rows)
         fn check<T: Real>(l: &mut Lbm<D3Q19, T>) {
             for isa in [
                 super::super::kernel::Isa::Baseline,
@@ -607,6 +616,28 @@ mod tests {
             .filter(|h| matches!(h, CellChange::Cover { cell } if seen.insert(*cell)))
             .collect();
         l.move_obstacle_cells(&holes).unwrap();
+        // the rows rebuilt alone give the runs of a rebuild of every row
+        let (runs, first) = (l.runs.clone(), l.row_first.clone());
+        l.rebuild_runs();
+        assert_eq!(runs, l.runs);
+        assert_eq!(first, l.row_first);
+        let uncover: Vec<CellChange> = holes
+            .iter()
+            .step_by(3)
+            .map(|h| match *h {
+                CellChange::Cover { cell } => CellChange::Uncover {
+                    cell,
+                    velocity: [0.0; 3],
+                },
+                other => other,
+            })
+            .collect();
+        l.move_obstacle_cells(&uncover).unwrap();
+        let (runs, first, fluid) = (l.runs.clone(), l.row_first.clone(), l.fluid_cells());
+        l.rebuild_runs();
+        assert_eq!(runs, l.runs);
+        assert_eq!(first, l.row_first);
+        assert_eq!(fluid, l.fluid_cells());
         check(&mut l);
         let mut single = Lbm::<D3Q19, f32>::new(l.settings.clone()).unwrap();
         single.move_obstacle_cells(&holes).unwrap();
