@@ -683,7 +683,9 @@ impl MovingSpheres {
     /// kept (their crossing point and surface velocity follow from the new centre when
     /// the lattice gets them), those that vanished are dropped, and the new ones are found
     /// from the changed cells alone. A sphere that jumped (a cell or more), or drifted too
-    /// far from the anchor its offsets count from, is scanned afresh instead.
+    /// far from the anchor its offsets count from, is scanned afresh instead (in a box too
+    /// small for that limit every offset is wrapped to the nearest image, and drift does
+    /// not matter).
     fn rebuild_links(&mut self, changed_cells: &[usize], moved: &[f64]) {
         let count = self.centre.len();
         let rescan: Vec<bool> = (0..count)
@@ -692,7 +694,8 @@ impl MovingSpheres {
                 self.fresh
                     || !moved[p].is_finite()
                     || self.records[p].is_empty()
-                    || shift.iter().any(|s| s.abs() > self.drift_limit[p])
+                    || (self.drift_limit[p] >= 1.0
+                        && shift.iter().any(|s| s.abs() > self.drift_limit[p]))
             })
             .collect();
         // the new links of the changed cells, per sphere, in the order of the changes
