@@ -279,8 +279,7 @@ impl LinkFrame {
     /// The surface velocity V + Omega x r at `r` from the centre.
     #[inline(always)]
     fn surface_velocity(&self, r: [f64; 3]) -> [f64; 3] {
-        let w = cross(self.omega, r);
-        std::array::from_fn(|a| self.velocity[a] + w[a])
+        rigid_velocity(self.velocity, self.omega, r)
     }
 }
 
@@ -331,6 +330,13 @@ impl MovingLinks for SphereLinks<'_> {
             sum.1[a] += t[a];
         }
     }
+}
+
+/// The velocity V + Omega x r of a rigid body's point at `r` from its centre.
+#[inline(always)]
+fn rigid_velocity(v: [f64; 3], omega: [f64; 3], r: [f64; 3]) -> [f64; 3] {
+    let w = cross(omega, r);
+    std::array::from_fn(|a| v[a] + w[a])
 }
 
 fn norm2(d: [f64; 3]) -> f64 {
@@ -516,8 +522,7 @@ impl MovingSpheres {
 
     /// The surface velocity of sphere `p` at `r` from its centre.
     fn surface_velocity(&self, p: usize, r: [f64; 3]) -> [f64; 3] {
-        let w = cross(self.omega[p], r);
-        std::array::from_fn(|a| self.velocity[p][a] + w[a])
+        rigid_velocity(self.velocity[p], self.omega[p], r)
     }
 
     /// Fluid cells in the lattice interior.

@@ -539,8 +539,9 @@ impl Isa {
     }
 }
 
-/// Cells per chunk of the sweep for `isa` and values of `size` bytes (as [`sweep`] picks).
-pub fn chunk_width(isa: Isa, size: usize) -> usize {
+/// Cells per chunk of the sweep for `isa` and values of `size` bytes: the widths [`sweep`]
+/// compiles its variants with, and the alignment of the widened runs.
+pub const fn chunk_width(isa: Isa, size: usize) -> usize {
     let single = size == 4;
     match (isa, single) {
         (Isa::Avx512, false) => 8,
@@ -574,21 +575,27 @@ pub unsafe fn sweep<L: Lattice, T: Real>(
     unsafe {
         match (isa, single) {
             #[cfg(target_arch = "x86_64")]
-            (Isa::Avx512, false) => {
-                sweep_avx512::<L, T, 8>(stream, runs, src, dst, plane, offsets, k)
+            (Isa::Avx512, false) => sweep_avx512::<L, T, { chunk_width(Isa::Avx512, 8) }>(
+                stream, runs, src, dst, plane, offsets, k,
+            ),
+            #[cfg(target_arch = "x86_64")]
+            (Isa::Avx512, true) => sweep_avx512::<L, T, { chunk_width(Isa::Avx512, 4) }>(
+                stream, runs, src, dst, plane, offsets, k,
+            ),
+            #[cfg(target_arch = "x86_64")]
+            (Isa::Avx2, false) => {
+                sweep_avx2::<L, T, { chunk_width(Isa::Avx2, 8) }>(runs, src, dst, plane, offsets, k)
             }
             #[cfg(target_arch = "x86_64")]
-            (Isa::Avx512, true) => {
-                sweep_avx512::<L, T, 16>(stream, runs, src, dst, plane, offsets, k)
+            (Isa::Avx2, true) => {
+                sweep_avx2::<L, T, { chunk_width(Isa::Avx2, 4) }>(runs, src, dst, plane, offsets, k)
             }
-            #[cfg(target_arch = "x86_64")]
-            (Isa::Avx2, false) => sweep_avx2::<L, T, 4>(runs, src, dst, plane, offsets, k),
-            #[cfg(target_arch = "x86_64")]
-            (Isa::Avx2, true) => sweep_avx2::<L, T, 8>(runs, src, dst, plane, offsets, k),
-            (_, false) => {
-                sweep_operator::<L, T, 2, PLAIN>(false, runs, src, dst, plane, offsets, k)
-            }
-            (_, true) => sweep_operator::<L, T, 4, PLAIN>(false, runs, src, dst, plane, offsets, k),
+            (_, false) => sweep_operator::<L, T, { chunk_width(Isa::Baseline, 8) }, PLAIN>(
+                false, runs, src, dst, plane, offsets, k,
+            ),
+            (_, true) => sweep_operator::<L, T, { chunk_width(Isa::Baseline, 4) }, PLAIN>(
+                false, runs, src, dst, plane, offsets, k,
+            ),
         }
     }
 }
