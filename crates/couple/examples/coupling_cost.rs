@@ -2,12 +2,14 @@
 //! phi = 0.3, d/dx = 12, Stokes flow.
 //! `cargo run --release -p granflow-couple --example coupling_cost [STEPS]`
 //! - CFD: wall time per step of the bare fluid step and of the step with Uhlmann forcing
-//!   (1 and 3 forcing iterations), the coupling's share and its cost per marker;
+//!   (1 and 3 forcing iterations), the coupling's share and its cost per marker; the three
+//!   runs step in turn, in rounds of 5 steps, STEPS / 5 rounds, each keeping its fastest;
 //! - LBM: cell updates per second with the spheres (Bouzidi links) against the bare lattice,
 //!   resting and moving (each sphere at 0.01 cells per step in its own direction: cells
-//!   covered and uncovered, links rebuilt every step), with the moving run's time split
-//!   (ONLY_MOVING=1 runs that part alone). The three lattices step in turn, in rounds of 20
-//!   steps, STEPS / 5 rounds, and each reports its fastest round.
+//!   covered and uncovered, links rebuilt every step), with the moving run's time split.
+//!   The three lattices step in turn, in rounds of 20 steps, STEPS / 5 rounds, and each
+//!   reports its fastest round. ONLY_MOVING=1 runs the moving lattice alone, ONLY_CFD=1
+//!   the CFD part alone.
 use granflow_couple::bounce::SphereLattice;
 use granflow_couple::drag::{Arrangement, DragSetup};
 use granflow_couple::ibm::{Bodies, Ibm};
@@ -55,37 +57,67 @@ fn main() {
         c
     };
     if !only_moving {
+        // the bare step and the steps with 1 and 3 forcing iterations in turn, in rounds of
+        // 5 steps, each run's fastest round kept (with the coupling's time in that round)
         let mut bare = cfd();
         let dt = 0.9 * bare.limits_with_floor(1e-3).min();
-        let t = Instant::now();
-        for _ in 0..steps {
-            bare.step(dt).unwrap();
+        let mut forced: Vec<(usize, Cfd, Ibm<Roma3>)> = [1, 3]
+            .into_iter()
+            .map(|iterations| {
+                let c = cfd();
+                let bodies =
+                    Bodies::at_rest(geo.centres.clone(), vec![0.5 * geo.input_diameter; 54]);
+                let ibm = Ibm::<Roma3>::new(&c, bodies, iterations, 0.0).unwrap();
+                (iterations, c, ibm)
+            })
+            .collect();
+        let (round, rounds) = (5, (steps / 5).max(2));
+        let mut t_bare = f64::INFINITY;
+        let mut best = vec![(f64::INFINITY, 0.0, [0.0; 2]); forced.len()];
+        for _ in 0..rounds {
+            let t = Instant::now();
+            for _ in 0..round {
+                bare.step(dt).unwrap();
+            }
+            t_bare = t_bare.min(t.elapsed().as_secs_f64() / round as f64);
+            for ((_, c, ibm), b) in forced.iter_mut().zip(&mut best) {
+                let (s0, p0) = (ibm.seconds, ibm.seconds_parts);
+                let t = Instant::now();
+                for _ in 0..round {
+                    c.step_forced(dt, ibm).unwrap();
+                }
+                let s = t.elapsed().as_secs_f64() / round as f64;
+                if s < b.0 {
+                    let per = |x: f64| x / round as f64;
+                    *b = (
+                        s,
+                        per(ibm.seconds - s0),
+                        std::array::from_fn(|i| per(ibm.seconds_parts[i] - p0[i])),
+                    );
+                }
+            }
         }
-        let t_bare = t.elapsed().as_secs_f64() / steps as f64;
         println!(
             "{n}^3 cells, {} spheres; CFD bare step {:.2} ms",
             geo.centres.len(),
             1e3 * t_bare
         );
-        for iterations in [1, 3] {
-            let mut c = cfd();
-            let bodies = Bodies::at_rest(geo.centres.clone(), vec![0.5 * geo.input_diameter; 54]);
-            let mut ibm = Ibm::<Roma3>::new(&c, bodies, iterations, 0.0).unwrap();
-            let t = Instant::now();
-            for _ in 0..steps {
-                c.step_forced(dt, &mut ibm).unwrap();
-            }
-            let total = t.elapsed().as_secs_f64() / steps as f64;
-            let coupling = ibm.seconds / steps as f64;
+        for ((iterations, _, ibm), &(total, coupling, parts)) in forced.iter().zip(&best) {
             println!(
-                "CFD + IBM, {iterations} forcing iteration(s): step {:.2} ms, coupling {:.2} ms = {:.0} % of the bare step, {:.0} ns per marker and iteration ({} markers)",
+                "CFD + IBM, {iterations} forcing iteration(s): step {:.2} ms = {:.0} % more than the bare step; coupling {:.2} ms (interpolation {:.2}, spreading {:.2}) = {:.0} % of the bare step, {:.0} ns per marker and iteration ({} markers)",
                 1e3 * total,
+                100.0 * (total / t_bare - 1.0),
                 1e3 * coupling,
+                1e3 * parts[0],
+                1e3 * parts[1],
                 100.0 * coupling / t_bare,
                 1e9 * coupling / (ibm.markers() * iterations) as f64,
                 ibm.markers()
             );
         }
+    }
+    if std::env::var("ONLY_CFD").is_ok() {
+        return;
     }
     let dx = side / n as f64;
     // the three lattices step in turn, in rounds of `round` steps, and each reports its

@@ -18,6 +18,12 @@
 //! Interpolation reads each component's padded array (its ghosts hold the boundary values;
 //! periodic axes wrap instead), spreading writes the faces the solver updates, with the same
 //! weights, so the two are exact adjoints: sum_m u~_m . F_m = sum_ijk u~_ijk . f_ijk dl^3.
+//!
+//! The forcing passes: the markers are kept in the order of the grid cells that hold them,
+//! each with six 1-D stencils (face and centre per axis) that serve its three components.
+//! Interpolation runs in parallel over markers; spreading in parallel over z-slabs of the
+//! grid, each slab taking the markers that reach it in that order, so every face receives
+//! its terms in the same order for any number of threads (bit-identical results).
 
 use crate::kernel::DeltaKernel;
 use granflow_core::{Error, Result};
@@ -254,8 +260,282 @@ impl Stencil {
     }
 }
 
-/// Marker positions and the stencils of each component made for them.
-type StencilCache = (Vec<[f64; 3]>, [Vec<Stencil>; 3]);
+/// z-planes per slab of the parallel spreading: each slab is one task per component.
+const SLAB_PLANES: usize = 8;
+
+/// The markers in the order of the grid cells that hold them (z, then y, then x; periodic
+/// axes wrapped; ties in marker order): a pass over the markers in this order runs through
+/// the grid plane by plane, and the markers that reach a z-slab lie close together.
+fn grid_order(mac: &MacGrid, positions: &[[f64; 3]]) -> Vec<u32> {
+    let cell = |x: [f64; 3]| -> [i64; 3] {
+        std::array::from_fn(|b| {
+            let i = ((x[b] - mac.origin[b]) / mac.h[b]).floor() as i64;
+            if mac.periodic[b] {
+                i.rem_euclid(mac.lay.n[b] as i64)
+            } else {
+                i
+            }
+        })
+    };
+    let mut order: Vec<u32> = (0..positions.len() as u32).collect();
+    order.sort_by_key(|&m| {
+        let c = cell(positions[m as usize]);
+        (c[2], c[1], c[0])
+    });
+    order
+}
+
+/// The stencils of all markers, in grid order ([`grid_order`]), as 1-D stencils per axis:
+/// on each axis a velocity component's faces sit either at the grid lines (the axis of the
+/// component, "face") or half a cell off (the other two, "centre"), so six 1-D stencils of P
+/// points serve the three components (P = 3: 216 bytes per marker, against 888 for three
+/// full [`Stencil`]s: the forcing passes are bound by streaming them). Per marker, place r:
+/// `off` and `w` hold [axis][face, centre][point] (padded-array offsets, stride times the
+/// wrapped padded index, and weights), `unknown` one bit per component, axis and point: the
+/// point is an unknown face of that component (spreading adds there, with the same weights).
+/// The arithmetic is [`Stencil::interpolate`] and [`Stencil::spread`]'s, term for term.
+struct MarkerStencils {
+    points: usize,
+    off: Vec<u32>,
+    w: Vec<f64>,
+    unknown: Vec<u64>,
+}
+
+impl MarkerStencils {
+    fn new<K: DeltaKernel>(mac: &MacGrid, positions: &[[f64; 3]], order: &[u32]) -> MarkerStencils {
+        let p = K::POINTS;
+        let per = 6 * p;
+        let m = order.len();
+        let mut off = vec![0u32; m * per];
+        let mut w = vec![0.0; m * per];
+        let mut unknown = vec![0u64; m];
+        off.par_chunks_mut(per)
+            .zip(w.par_chunks_mut(per))
+            .zip(unknown.par_iter_mut())
+            .zip(order.par_iter())
+            .with_min_len(256)
+            .for_each(|(((off, w), unknown), &mk)| {
+                let x = positions[mk as usize];
+                for (b, &xb) in x.iter().enumerate() {
+                    for (v, shift) in [0.0, 0.5].into_iter().enumerate() {
+                        let (first, wv) = K::stencil((xb - mac.origin[b]) / mac.h[b] - shift);
+                        let stride = mac.lay.stride[b];
+                        let g = mac.lay.g[b] as isize;
+                        for (q, &wq) in wv.iter().enumerate().take(p) {
+                            let i = first + q as isize;
+                            let at = (b * 2 + v) * p + q;
+                            off[at] = (stride as isize * (mac.read_index(b, i) + g)) as u32;
+                            w[at] = wq;
+                            for a in 0..3 {
+                                if (a == b) == (v == 0) && mac.spread_index(a, b, i).is_some() {
+                                    *unknown |= 1 << ((a * 3 + b) * p + q);
+                                }
+                            }
+                        }
+                    }
+                }
+            });
+        MarkerStencils {
+            points: p,
+            off,
+            w,
+            unknown,
+        }
+    }
+
+    /// the z-offsets of the planes of component `a`'s stencil at place `r`
+    fn planes(&self, r: usize, a: usize) -> &[u32] {
+        let p = self.points;
+        let at = r * 6 * p + (4 + usize::from(a != 2)) * p;
+        &self.off[at..at + p]
+    }
+
+    /// Per component, sum D u over its stencil at place `r`.
+    #[inline]
+    fn interpolate(&self, r: usize, u: [&[f64]; 3]) -> [f64; 3] {
+        match self.points {
+            2 => self.interpolate_n::<2>(r, u),
+            3 => self.interpolate_n::<3>(r, u),
+            _ => self.interpolate_n::<4>(r, u),
+        }
+    }
+
+    #[inline(always)]
+    fn interpolate_n<const P: usize>(&self, r: usize, u: [&[f64]; 3]) -> [f64; 3] {
+        let off: [[[u32; P]; 2]; 3] = self.axes(&self.off, r);
+        let w: [[[f64; P]; 2]; 3] = self.axes(&self.w, r);
+        let mut out = [0.0; 3];
+        for (a, (out, ua)) in out.iter_mut().zip(u).enumerate() {
+            // the 1-D stencils of component a: face on its own axis, centre on the others
+            let v = |b: usize| usize::from(a != b);
+            let (ox, oy, oz) = (&off[0][v(0)], &off[1][v(1)], &off[2][v(2)]);
+            let (wx, wy, wz) = (&w[0][v(0)], &w[1][v(1)], &w[2][v(2)]);
+            // a row of P adjacent faces unless the stencil wraps on a periodic x axis
+            let adjacent = (1..P).all(|i| ox[i] == ox[0] + i as u32);
+            let mut sum = 0.0;
+            for k in 0..P {
+                for j in 0..P {
+                    let wjk = wy[j] * wz[k];
+                    let base = (oy[j] + oz[k]) as usize;
+                    let mut row = 0.0;
+                    if adjacent {
+                        let start = base + ox[0] as usize;
+                        let line: &[f64; P] = ua[start..start + P].try_into().expect("P faces");
+                        for i in 0..P {
+                            row += wx[i] * line[i];
+                        }
+                    } else {
+                        for i in 0..P {
+                            row += wx[i] * ua[base + ox[i] as usize];
+                        }
+                    }
+                    sum += wjk * row;
+                }
+            }
+            *out = sum;
+        }
+        out
+    }
+
+    /// The six 1-D stencils' entries of place `r` in `data` ([axis][face, centre][point]).
+    #[inline(always)]
+    fn axes<T: Copy + Default, const P: usize>(&self, data: &[T], r: usize) -> [[[T; P]; 2]; 3] {
+        let d = &data[r * 6 * P..(r + 1) * 6 * P];
+        std::array::from_fn(|b| {
+            std::array::from_fn(|v| std::array::from_fn(|q| d[(b * 2 + v) * P + q]))
+        })
+    }
+
+    /// Per component a, u_a += value[a] D on the unknown faces of its stencil at place `r`,
+    /// where they fall in `slab` (the padded array's entries from `lo` on, whole z-planes).
+    #[inline]
+    fn spread_within(&self, r: usize, slab: &mut [&mut [f64]; 3], lo: usize, value: [f64; 3]) {
+        match self.points {
+            2 => self.spread_within_n::<2>(r, slab, lo, value),
+            3 => self.spread_within_n::<3>(r, slab, lo, value),
+            _ => self.spread_within_n::<4>(r, slab, lo, value),
+        }
+    }
+
+    #[inline(always)]
+    fn spread_within_n<const P: usize>(
+        &self,
+        r: usize,
+        slab: &mut [&mut [f64]; 3],
+        lo: usize,
+        value: [f64; 3],
+    ) {
+        let off: [[[u32; P]; 2]; 3] = self.axes(&self.off, r);
+        let w: [[[f64; P]; 2]; 3] = self.axes(&self.w, r);
+        let unknown = self.unknown[r];
+        for (a, ua) in slab.iter_mut().enumerate() {
+            let hi = lo + ua.len();
+            let v = |b: usize| usize::from(a != b);
+            let (ox, oy, oz) = (&off[0][v(0)], &off[1][v(1)], &off[2][v(2)]);
+            // the weights where the point is an unknown face of component a, else zero
+            let all = (1u64 << (3 * P)) - 1;
+            let spread: [[f64; P]; 3] = if unknown >> (a * 3 * P) & all == all {
+                std::array::from_fn(|b| w[b][v(b)])
+            } else {
+                std::array::from_fn(|b| {
+                    std::array::from_fn(|q| {
+                        if unknown >> ((a * 3 + b) * P + q) & 1 == 1 {
+                            w[b][v(b)][q]
+                        } else {
+                            0.0
+                        }
+                    })
+                })
+            };
+            let adjacent = (1..P).all(|i| ox[i] == ox[0] + i as u32);
+            for k in 0..P {
+                let plane = oz[k] as usize;
+                if plane < lo || plane >= hi {
+                    continue;
+                }
+                for j in 0..P {
+                    let wjk = spread[1][j] * spread[2][k] * value[a];
+                    if wjk == 0.0 {
+                        continue;
+                    }
+                    let base = oy[j] as usize + plane - lo;
+                    if adjacent {
+                        let start = base + ox[0] as usize;
+                        let line: &mut [f64; P] =
+                            (&mut ua[start..start + P]).try_into().expect("P faces");
+                        for i in 0..P {
+                            line[i] += spread[0][i] * wjk;
+                        }
+                    } else {
+                        for i in 0..P {
+                            ua[base + ox[i] as usize] += spread[0][i] * wjk;
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The markers' stencils in grid order, the positions they were made for, and per z-slab
+/// the places whose stencil (of any component) reaches into the slab, in grid order.
+/// Spreading slab by slab adds to each face the same terms in the same order as spreading
+/// marker by marker in grid order: the same bits for any number of threads.
+struct StencilCache {
+    /// the sphere centres the markers sat at, m
+    centres: Vec<[f64; 3]>,
+    /// marker index of each place in grid order
+    order: Vec<u32>,
+    /// place in grid order of each marker
+    rank: Vec<u32>,
+    /// marker volume dV_m in grid order, m^3
+    volume: Vec<f64>,
+    /// in grid order, the sphere of each marker and its offset from the centre, m
+    owner: Vec<u32>,
+    offset: Vec<[f64; 3]>,
+    stencils: MarkerStencils,
+    /// per slab, places in grid order
+    slabs: Vec<Vec<u32>>,
+    /// entries of the padded array per slab
+    slab_len: usize,
+}
+
+impl StencilCache {
+    fn new<K: DeltaKernel>(mac: &MacGrid, positions: &[[f64; 3]], volume: &[f64]) -> StencilCache {
+        let order = grid_order(mac, positions);
+        let stencils = MarkerStencils::new::<K>(mac, positions, &order);
+        let slab_len = SLAB_PLANES * mac.lay.stride[2];
+        let mut slabs = vec![Vec::new(); mac.lay.len().div_ceil(slab_len)];
+        for r in 0..order.len() {
+            let mut seen = [usize::MAX; 8];
+            let planes = stencils.planes(r, 2).iter().chain(stencils.planes(r, 0));
+            for (q, &z) in planes.enumerate() {
+                let s = z as usize / slab_len;
+                if !seen[..q].contains(&s) {
+                    slabs[s].push(r as u32);
+                }
+                seen[q] = s;
+            }
+        }
+        StencilCache {
+            volume: order.iter().map(|&m| volume[m as usize]).collect(),
+            centres: Vec::new(),
+            owner: Vec::new(),
+            offset: Vec::new(),
+            rank: {
+                let mut rank = vec![0; order.len()];
+                for (r, &mk) in order.iter().enumerate() {
+                    rank[mk as usize] = r as u32;
+                }
+                rank
+            },
+            order,
+            stencils,
+            slabs,
+            slab_len,
+        }
+    }
+}
 
 /// Rigid spheres seen by the fluid, SI units.
 #[derive(Debug, Clone, Default)]
@@ -317,6 +597,23 @@ pub(crate) fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     ]
 }
 
+/// w_m = V + Omega x (X_m - X), the velocity of the surface of sphere `p` at `offset` (m)
+/// from its centre, m/s
+#[inline]
+fn marker_velocity(bodies: &Bodies, p: usize, offset: [f64; 3]) -> [f64; 3] {
+    let v = bodies.velocity[p];
+    let w = cross(bodies.omega[p], offset);
+    [v[0] + w[0], v[1] + w[1], v[2] + w[2]]
+}
+
+/// Per-marker buffers of the forcing, kept between stages: in grid order, the force summed
+/// over the iterations, and the value spreading adds.
+#[derive(Default)]
+struct Scratch {
+    force: Vec<[f64; 3]>,
+    value: Vec<[f64; 3]>,
+}
+
 /// Uhlmann's direct forcing for a set of rigid spheres, applied in every stage of the CFD
 /// step ([`StageForcing`]).
 pub struct Ibm<K: DeltaKernel> {
@@ -326,6 +623,8 @@ pub struct Ibm<K: DeltaKernel> {
     /// marker volume dV_m = (area per marker) dl, m^3
     volume: Vec<f64>,
     owner: Vec<u32>,
+    /// the markers of sphere p are first_marker[p]..first_marker[p + 1]
+    first_marker: Vec<usize>,
     /// forcing iterations per stage (1: Uhlmann 2005; more: Breugem 2012)
     pub iterations: usize,
     /// force of the markers on the fluid in the last stage, N
@@ -339,8 +638,11 @@ pub struct Ibm<K: DeltaKernel> {
     cell_volume: f64,
     /// wall time in the coupling, s
     pub seconds: f64,
-    /// the stencils of every marker per component, and the positions they were made for
+    /// of which in interpolation (with the forces) and in spreading, s
+    pub seconds_parts: [f64; 2],
+    /// the stencils of every marker, and the sphere centres they were made for
     cache: Option<StencilCache>,
+    scratch: Scratch,
     _kernel: std::marker::PhantomData<K>,
 }
 
@@ -362,6 +664,13 @@ impl<K: DeltaKernel> Ibm<K> {
                 "grid.cells",
                 format!("{:?}", g.spacing),
                 "the immersed boundary method needs cubic cells (equal spacing on every axis)",
+            ));
+        }
+        if cfd.lay.len() > u32::MAX as usize {
+            return Err(Error::input(
+                "grid.cells",
+                format!("{:?}", &g.cells[..g.dim]),
+                "the immersed boundary's stencils address the padded grid with 32-bit offsets: at most 4.29e9 entries",
             ));
         }
         if iterations == 0 {
@@ -393,11 +702,19 @@ impl<K: DeltaKernel> Ibm<K> {
         }
         let nb = bodies.len();
         let m = offset.len();
+        let mut first_marker = vec![0; nb + 1];
+        for &p in &owner {
+            first_marker[p as usize + 1] += 1;
+        }
+        for p in 0..nb {
+            first_marker[p + 1] += first_marker[p];
+        }
         Ok(Ibm {
             bodies,
             offset,
             volume,
             owner,
+            first_marker,
             iterations,
             marker_force: vec![[0.0; 3]; m],
             force: vec![[0.0; 3]; nb],
@@ -405,7 +722,9 @@ impl<K: DeltaKernel> Ibm<K> {
             density: cfd.settings.density,
             cell_volume: g.cell_volume(),
             seconds: 0.0,
+            seconds_parts: [0.0; 2],
             cache: None,
+            scratch: Scratch::default(),
             _kernel: std::marker::PhantomData,
         })
     }
@@ -421,11 +740,9 @@ impl<K: DeltaKernel> Ibm<K> {
         [c[0] + o[0], c[1] + o[1], c[2] + o[2]]
     }
 
+    #[cfg(test)]
     fn surface_velocity(&self, m: usize) -> [f64; 3] {
-        let p = self.owner[m] as usize;
-        let v = self.bodies.velocity[p];
-        let w = cross(self.bodies.omega[p], self.offset[m]);
-        [v[0] + w[0], v[1] + w[1], v[2] + w[2]]
+        marker_velocity(&self.bodies, self.owner[m] as usize, self.offset[m])
     }
 
     /// Sum of the marker forces on the fluid in the last stage, N.
@@ -445,62 +762,103 @@ impl<K: DeltaKernel> StageForcing for Ibm<K> {
         let t0 = std::time::Instant::now();
         let mac = MacGrid::of(cfd);
         let m = self.offset.len();
-        let positions: Vec<[f64; 3]> = (0..m).map(|i| self.position(i)).collect();
-        let wall: Vec<[f64; 3]> = (0..m).map(|i| self.surface_velocity(i)).collect();
-        self.marker_force.iter_mut().for_each(|f| *f = [0.0; 3]);
         let rho_over_dt = self.density / dt_stage;
-        // the stencils, kept while the markers stay where they are (fixed arrays)
-        if self.cache.as_ref().is_none_or(|c| c.0 != positions) {
-            let stencils = std::array::from_fn(|a| {
-                positions
-                    .par_iter()
-                    .with_min_len(512)
-                    .map(|&x| mac.stencil::<K>(a, x))
-                    .collect()
-            });
-            self.cache = Some((positions.clone(), stencils));
+        // the stencils, kept while the spheres stay where they are (fixed arrays)
+        if self
+            .cache
+            .as_ref()
+            .is_none_or(|c| c.centres != self.bodies.centre)
+        {
+            let positions: Vec<[f64; 3]> = (0..m).map(|i| self.position(i)).collect();
+            let mut cache = StencilCache::new::<K>(&mac, &positions, &self.volume);
+            cache.owner = cache
+                .order
+                .iter()
+                .map(|&i| self.owner[i as usize])
+                .collect();
+            cache.offset = cache
+                .order
+                .iter()
+                .map(|&i| self.offset[i as usize])
+                .collect();
+            cache.centres = self.bodies.centre.clone();
+            self.cache = Some(cache);
         }
-        let stencils = &self.cache.as_ref().expect("made above").1;
-        let (volume, cell_volume, iterations) = (&self.volume, self.cell_volume, self.iterations);
-        // the three components are independent: one task each; within a component the
-        // markers go in order (the same bits for any thread count)
-        let forces: Vec<Vec<f64>> = u
-            .par_iter_mut()
-            .enumerate()
-            .map(|(a, ua)| {
-                let stencils = &stencils[a];
-                let mut force = vec![0.0; m];
-                let mut slip = vec![0.0; m];
-                for _ in 0..iterations {
-                    // Euler -> Lagrange
-                    for i in 0..m {
-                        slip[i] = wall[i][a] - stencils[i].interpolate(ua);
+        let cache = self.cache.as_ref().expect("made above");
+        let cell_volume = self.cell_volume;
+        // in grid order: the force F_m and the value that spreading adds
+        let Scratch { force, value } = &mut self.scratch;
+        force.resize(m, [0.0; 3]);
+        value.resize(m, [0.0; 3]);
+        let (bodies, offset) = (&self.bodies, &self.offset);
+        for iteration in 0..self.iterations {
+            // Euler -> Lagrange, in parallel over markers:
+            // u += dt / rho * D F_m / dl^3 = D dV_m / dl^3 (w_m - u~_m)
+            let t = std::time::Instant::now();
+            let fields = [&u[0][..], &u[1][..], &u[2][..]];
+            force
+                .par_iter_mut()
+                .zip(value.par_iter_mut())
+                .enumerate()
+                .with_min_len(512)
+                .for_each(|(r, (f, v))| {
+                    let wall = marker_velocity(bodies, cache.owner[r] as usize, cache.offset[r]);
+                    let interpolated = cache.stencils.interpolate(r, fields);
+                    if iteration == 0 {
+                        *f = [0.0; 3];
                     }
-                    // Lagrange -> Euler: u += dt / rho * D F_m / dl^3 = D dV_m / dl^3 (w_m - u~_m)
-                    for i in 0..m {
-                        force[i] += rho_over_dt * volume[i] * slip[i];
-                        stencils[i].spread(ua, volume[i] / cell_volume * slip[i]);
+                    for a in 0..3 {
+                        let slip = wall[a] - interpolated[a];
+                        f[a] += rho_over_dt * cache.volume[r] * slip;
+                        v[a] = cache.volume[r] / cell_volume * slip;
+                    }
+                });
+            self.seconds_parts[0] += t.elapsed().as_secs_f64();
+            // Lagrange -> Euler, in parallel over z-slabs
+            let t = std::time::Instant::now();
+            let [u0, u1, u2] = u else {
+                unreachable!("three velocity components")
+            };
+            let slabs: Vec<(usize, [&mut [f64]; 3])> = u0
+                .chunks_mut(cache.slab_len)
+                .zip(u1.chunks_mut(cache.slab_len))
+                .zip(u2.chunks_mut(cache.slab_len))
+                .map(|((a, b), c)| [a, b, c])
+                .enumerate()
+                .collect();
+            slabs.into_par_iter().for_each(|(s, mut slab)| {
+                let lo = s * cache.slab_len;
+                for &r in &cache.slabs[s] {
+                    let r = r as usize;
+                    cache.stencils.spread_within(r, &mut slab, lo, value[r]);
+                }
+            });
+            self.seconds_parts[1] += t.elapsed().as_secs_f64();
+        }
+        self.marker_force
+            .par_iter_mut()
+            .zip(&cache.rank)
+            .with_min_len(1024)
+            .for_each(|(mf, &r)| *mf = force[r as usize]);
+        // F_a = -sum F_m, T_a = -sum (X_m - X_a) x F_m over the markers of each sphere (a
+        // range of markers), in marker order
+        let (marker_force, first) = (&self.marker_force, &self.first_marker);
+        self.force
+            .par_iter_mut()
+            .zip(self.torque.par_iter_mut())
+            .enumerate()
+            .for_each(|(p, (fp, tp))| {
+                *fp = [0.0; 3];
+                *tp = [0.0; 3];
+                for i in first[p]..first[p + 1] {
+                    let f = marker_force[i];
+                    let t = cross(offset[i], f);
+                    for a in 0..3 {
+                        fp[a] -= f[a];
+                        tp[a] -= t[a];
                     }
                 }
-                force
-            })
-            .collect();
-        for (a, fa) in forces.iter().enumerate() {
-            for (mf, f) in self.marker_force.iter_mut().zip(fa) {
-                mf[a] = *f;
-            }
-        }
-        self.force.iter_mut().for_each(|f| *f = [0.0; 3]);
-        self.torque.iter_mut().for_each(|t| *t = [0.0; 3]);
-        for i in 0..m {
-            let p = self.owner[i] as usize;
-            let f = self.marker_force[i];
-            let t = cross(self.offset[i], f);
-            for a in 0..3 {
-                self.force[p][a] -= f[a];
-                self.torque[p][a] -= t[a];
-            }
-        }
+            });
         self.seconds += t0.elapsed().as_secs_f64();
         Ok(())
     }
@@ -700,6 +1058,97 @@ mod tests {
                 })
                 .fold(f64::INFINITY, f64::min);
             assert!(d > 0.5 * mean && d < 1.3 * mean, "spacing {d} vs {mean}");
+        }
+    }
+
+    /// The forcing spreads slab by slab in parallel: for any thread count it must give the
+    /// bits of interpolating and spreading marker by marker (in grid order) in one thread
+    /// (the order of the additions at each face is that order either way), in a periodic
+    /// box and in a walled one (where spreading skips the faces on the walls).
+    #[test]
+    fn forcing_in_slabs_gives_the_bits_of_marker_by_marker_forcing_for_any_thread_count() {
+        use granflow_fluid::Grid;
+        for boundary in [Boundary::Periodic, Boundary::NoSlip { velocity: [0.0; 3] }] {
+            let n = [18, 15, 21];
+            let h = 0.01;
+            let grid = Grid::new(&n, [0.0; 3], [h * 18.0, h * 15.0, h * 21.0]).unwrap();
+            let settings =
+                resolved_cfd_settings(grid, boundary, 1000.0, 1e-3, [0.0; 3], true, 1e-9);
+            let cfd = Cfd::new(settings.clone()).unwrap();
+            let mac = MacGrid::of(&cfd);
+            let mut rng = Xoshiro256PlusPlus::seed_from_u64(11);
+            // three spheres, one across a periodic face (or touching the walls' reach)
+            let centre = vec![[0.04, 0.07, 0.10], [0.13, 0.02, 0.19], [0.09, 0.10, 0.05]];
+            let mut bodies = Bodies::at_rest(centre, vec![0.025, 0.02, 0.03]);
+            for p in 0..3 {
+                bodies.velocity[p] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
+                bodies.omega[p] = std::array::from_fn(|_| rng.random_range(-10.0..10.0));
+            }
+            let field: Vec<Vec<f64>> = (0..3)
+                .map(|_| {
+                    (0..mac.lay.len())
+                        .map(|_| rng.random_range(-1.0..1.0))
+                        .collect()
+                })
+                .collect();
+            let iterations = 3;
+            let dt = 1e-3;
+            // the reference: marker by marker, component by component, one thread
+            let ibm = Ibm::<Roma3>::new(&cfd, bodies.clone(), iterations, 0.3).unwrap();
+            let mut reference = field.clone();
+            let mut reference_force = vec![[0.0; 3]; ibm.markers()];
+            let positions: Vec<[f64; 3]> = (0..ibm.markers()).map(|m| ibm.position(m)).collect();
+            let order = grid_order(&mac, &positions);
+            for (a, ua) in reference.iter_mut().enumerate() {
+                for _ in 0..iterations {
+                    let slips: Vec<(usize, f64)> = order
+                        .iter()
+                        .map(|&m| {
+                            let m = m as usize;
+                            let st = mac.stencil::<Roma3>(a, ibm.position(m));
+                            (m, ibm.surface_velocity(m)[a] - st.interpolate(ua))
+                        })
+                        .collect();
+                    for (m, slip) in slips {
+                        reference_force[m][a] += ibm.density / dt * ibm.volume[m] * slip;
+                        mac.stencil::<Roma3>(a, ibm.position(m))
+                            .spread(ua, ibm.volume[m] / ibm.cell_volume * slip);
+                    }
+                }
+            }
+            for threads in [1, 2, 3] {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .unwrap();
+                let (ibm, u) = pool.install(|| {
+                    let cfd = Cfd::new(settings.clone()).unwrap();
+                    let mut ibm = Ibm::<Roma3>::new(&cfd, bodies.clone(), iterations, 0.3).unwrap();
+                    let mut u = field.clone();
+                    ibm.apply(&cfd, &mut u, dt).unwrap();
+                    (ibm, u)
+                });
+                for a in 0..3 {
+                    let same = u[a]
+                        .iter()
+                        .zip(&reference[a])
+                        .all(|(x, y)| x.to_bits() == y.to_bits());
+                    assert!(
+                        same,
+                        "{boundary:?}, {threads} threads, component {a}: faces differ"
+                    );
+                    assert_ne!(u[a], field[a], "the forcing changed nothing");
+                }
+                for (m, f) in ibm.marker_force.iter().enumerate() {
+                    for a in 0..3 {
+                        assert_eq!(
+                            f[a].to_bits(),
+                            reference_force[m][a].to_bits(),
+                            "marker {m}"
+                        );
+                    }
+                }
+            }
         }
     }
 }

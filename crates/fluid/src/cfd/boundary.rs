@@ -97,6 +97,25 @@ pub fn fill_velocity_ghosts(
     let g = lay.g[axis] as isize;
     let s = lay.stride[axis];
     let off = lay.g[axis] as isize;
+    if sides[0] == Boundary::Periodic && axis > 0 {
+        // the lines of `wrap` side by side: whole rows (y) or planes (z) copied at once,
+        // in the same order
+        let (blocks, block_stride) = if axis == 1 {
+            (lay.ext[2], lay.stride[2])
+        } else {
+            (1, 0)
+        };
+        for q in 0..blocks {
+            let at = |m: isize| q * block_stride + ((m + off) as usize) * s;
+            for m in 1..=g {
+                u.copy_within(at(n - m)..at(n - m) + s, at(-m));
+            }
+            for m in 0..g {
+                u.copy_within(at(m)..at(m) + s, at(n + m));
+            }
+        }
+        return;
+    }
     for_each_line(lay, axis, |base| {
         // index of interior coordinate m along the line
         let at = |m: isize| base + ((m + off) as usize) * s;
@@ -217,4 +236,32 @@ pub fn fill_scalar_ghosts(
             }
         }
     });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The periodic ghosts of y and z filled as whole rows and planes equal those of the
+    /// line-by-line `wrap` (every entry, ghosts of the other axes included), also on an
+    /// axis shorter than the ghost layers.
+    #[test]
+    fn periodic_ghosts_by_rows_and_planes_equal_line_by_line_ghosts() {
+        for n in [[7, 5, 6], [4, 2, 9]] {
+            let lay = Layout::new(n, 3);
+            let field: Vec<f64> = (0..lay.len()).map(|i| (i as f64 * 0.37).sin()).collect();
+            for axis in 0..3 {
+                let mut fast = field.clone();
+                fill_velocity_ghosts(&lay, axis, 1, &[Boundary::Periodic; 2], &mut fast);
+                let mut lines = field.clone();
+                let (len, g, s) = (n[axis] as isize, lay.g[axis] as isize, lay.stride[axis]);
+                for_each_line(&lay, axis, |base| {
+                    let at = |m: isize| base + ((m + g) as usize) * s;
+                    wrap(&mut lines, &at, len, g);
+                });
+                assert_ne!(fast, field, "axis {axis}: nothing filled");
+                assert_eq!(fast, lines, "axis {axis}, cells {n:?}");
+            }
+        }
+    }
 }
