@@ -1,9 +1,11 @@
 //! Cost of the resolved coupling (issue #6, performance): a random array of 54 spheres at
 //! phi = 0.3, d/dx = 12, Stokes flow.
 //! `cargo run --release -p granflow-couple --example coupling_cost [STEPS]`
-//! - CFD: wall time per step of the bare fluid step and of the step with Uhlmann forcing
-//!   (1 and 3 forcing iterations), the coupling's share and its cost per marker; the three
-//!   runs step in turn, in rounds of 5 steps, STEPS / 5 rounds, each keeping its fastest;
+//! - CFD: wall time per step of the bare fluid step, of the step with an idle forcing (what
+//!   the step itself adds for a forcing: a ghost refill) and of the step with Uhlmann
+//!   forcing (1 and 3 forcing iterations), the coupling's share and its cost per marker;
+//!   the four runs step in turn, in rounds of 5 steps, STEPS / 5 rounds, each keeping its
+//!   fastest;
 //! - LBM: cell updates per second with the spheres (Bouzidi links) against the bare lattice,
 //!   resting and moving (each sphere at 0.01 cells per step in its own direction: cells
 //!   covered and uncovered, links rebuilt every step), with the moving run's time split.
@@ -72,6 +74,16 @@ fn main() {
             })
             .collect();
         let (round, rounds) = (5, (steps / 5).max(2));
+        // a forcing that does nothing but is active: the step's own cost of a forcing
+        // (the ghost refill after it)
+        struct Idle;
+        impl granflow_fluid::cfd::StageForcing for Idle {
+            fn apply(&mut self, _: &Cfd, _: &mut [Vec<f64>], _: f64) -> granflow_core::Result<()> {
+                Ok(())
+            }
+        }
+        let mut idle = cfd();
+        let mut t_idle = f64::INFINITY;
         let mut t_bare = f64::INFINITY;
         let mut best = vec![(f64::INFINITY, 0.0, [0.0; 2]); forced.len()];
         for _ in 0..rounds {
@@ -80,6 +92,11 @@ fn main() {
                 bare.step(dt).unwrap();
             }
             t_bare = t_bare.min(t.elapsed().as_secs_f64() / round as f64);
+            let t = Instant::now();
+            for _ in 0..round {
+                idle.step_forced(dt, &mut Idle).unwrap();
+            }
+            t_idle = t_idle.min(t.elapsed().as_secs_f64() / round as f64);
             for ((_, c, ibm), b) in forced.iter_mut().zip(&mut best) {
                 let (s0, p0) = (ibm.seconds, ibm.seconds_parts);
                 let t = Instant::now();
@@ -98,9 +115,10 @@ fn main() {
             }
         }
         println!(
-            "{n}^3 cells, {} spheres; CFD bare step {:.2} ms",
+            "{n}^3 cells, {} spheres; CFD bare step {:.2} ms; with an idle forcing (the ghost refill only) {:.2} ms",
             geo.centres.len(),
-            1e3 * t_bare
+            1e3 * t_bare,
+            1e3 * t_idle
         );
         for ((iterations, _, ibm), &(total, coupling, parts)) in forced.iter().zip(&best) {
             println!(
