@@ -484,8 +484,6 @@ impl MarkerStencils {
 struct StencilCache {
     /// the sphere centres the markers sat at, m
     centres: Vec<[f64; 3]>,
-    /// marker index of each place in grid order
-    order: Vec<u32>,
     /// place in grid order of each marker
     rank: Vec<u32>,
     /// marker volume dV_m in grid order, m^3
@@ -501,9 +499,25 @@ struct StencilCache {
 }
 
 impl StencilCache {
-    fn new<K: DeltaKernel>(mac: &MacGrid, positions: &[[f64; 3]], volume: &[f64]) -> StencilCache {
-        let order = grid_order(mac, positions);
-        let stencils = MarkerStencils::new::<K>(mac, positions, &order);
+    /// For markers at `offset` (m) from the centre of their sphere `owner`, of volume
+    /// `volume` (m^3), the spheres at `centres` (m).
+    fn new<K: DeltaKernel>(
+        mac: &MacGrid,
+        centres: &[[f64; 3]],
+        owner: &[u32],
+        offset: &[[f64; 3]],
+        volume: &[f64],
+    ) -> StencilCache {
+        let positions: Vec<[f64; 3]> = owner
+            .iter()
+            .zip(offset)
+            .map(|(&p, o)| {
+                let c = centres[p as usize];
+                [c[0] + o[0], c[1] + o[1], c[2] + o[2]]
+            })
+            .collect();
+        let order = grid_order(mac, &positions);
+        let stencils = MarkerStencils::new::<K>(mac, &positions, &order);
         let slab_len = SLAB_PLANES * mac.lay.stride[2];
         let mut slabs = vec![Vec::new(); mac.lay.len().div_ceil(slab_len)];
         for r in 0..order.len() {
@@ -519,9 +533,9 @@ impl StencilCache {
         }
         StencilCache {
             volume: order.iter().map(|&m| volume[m as usize]).collect(),
-            centres: Vec::new(),
-            owner: Vec::new(),
-            offset: Vec::new(),
+            centres: centres.to_vec(),
+            owner: order.iter().map(|&m| owner[m as usize]).collect(),
+            offset: order.iter().map(|&m| offset[m as usize]).collect(),
             rank: {
                 let mut rank = vec![0; order.len()];
                 for (r, &mk) in order.iter().enumerate() {
@@ -529,7 +543,6 @@ impl StencilCache {
                 }
                 rank
             },
-            order,
             stencils,
             slabs,
             slab_len,
@@ -734,6 +747,7 @@ impl<K: DeltaKernel> Ibm<K> {
         self.offset.len()
     }
 
+    #[cfg(test)]
     fn position(&self, m: usize) -> [f64; 3] {
         let c = self.bodies.centre[self.owner[m] as usize];
         let o = self.offset[m];
@@ -769,20 +783,13 @@ impl<K: DeltaKernel> StageForcing for Ibm<K> {
             .as_ref()
             .is_none_or(|c| c.centres != self.bodies.centre)
         {
-            let positions: Vec<[f64; 3]> = (0..m).map(|i| self.position(i)).collect();
-            let mut cache = StencilCache::new::<K>(&mac, &positions, &self.volume);
-            cache.owner = cache
-                .order
-                .iter()
-                .map(|&i| self.owner[i as usize])
-                .collect();
-            cache.offset = cache
-                .order
-                .iter()
-                .map(|&i| self.offset[i as usize])
-                .collect();
-            cache.centres = self.bodies.centre.clone();
-            self.cache = Some(cache);
+            self.cache = Some(StencilCache::new::<K>(
+                &mac,
+                &self.bodies.centre,
+                &self.owner,
+                &self.offset,
+                &self.volume,
+            ));
         }
         let cache = self.cache.as_ref().expect("made above");
         let cell_volume = self.cell_volume;
