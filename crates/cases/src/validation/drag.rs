@@ -530,7 +530,9 @@ pub fn validate_study() -> Result<Validation> {
                 / points.len() as f64)
                 .sqrt();
             v.notes.push(format!(
-                "{solver} d/dx = {r}: fit F = {a:.2} phi/(1-phi)^2 + (1-phi)^2 (1 + {b:.2} sqrt(phi)) (van der Hoef 2005: 10, 1.5); rms deviation from van der Hoef {:.1} %",
+                "{solver} d/dx = {r}: fit F = {a:.2} phi/(1-phi)^2 + (1-phi)^2 (1 {} {:.2} sqrt(phi)) (van der Hoef 2005: 10, 1.5); rms deviation from van der Hoef {:.1} %",
+                if b < 0.0 { "-" } else { "+" },
+                b.abs(),
                 100.0 * rms
             ));
             if let Some(prev) = &previous {
