@@ -260,7 +260,7 @@ impl Stencil {
     }
 }
 
-/// z-planes per slab of the parallel spreading: each slab is one task per component.
+/// z-planes per slab of the parallel spreading: each slab is one task (all three components).
 const SLAB_PLANES: usize = 8;
 
 /// The markers in the order of the grid cells that hold them (z, then y, then x; periodic
@@ -610,13 +610,12 @@ pub(crate) fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     ]
 }
 
-/// w_m = V + Omega x (X_m - X), the velocity of the surface of sphere `p` at `offset` (m)
-/// from its centre, m/s
-#[inline]
-fn marker_velocity(bodies: &Bodies, p: usize, offset: [f64; 3]) -> [f64; 3] {
-    let v = bodies.velocity[p];
-    let w = cross(bodies.omega[p], offset);
-    [v[0] + w[0], v[1] + w[1], v[2] + w[2]]
+/// The velocity V + Omega x r of a rigid body's point at `r` from its centre (w_m of a
+/// marker at r = X_m - X).
+#[inline(always)]
+pub(crate) fn rigid_velocity(v: [f64; 3], omega: [f64; 3], r: [f64; 3]) -> [f64; 3] {
+    let w = cross(omega, r);
+    std::array::from_fn(|a| v[a] + w[a])
 }
 
 /// Per-marker buffers of the forcing, kept between stages: in grid order, the force summed
@@ -756,7 +755,12 @@ impl<K: DeltaKernel> Ibm<K> {
 
     #[cfg(test)]
     fn surface_velocity(&self, m: usize) -> [f64; 3] {
-        marker_velocity(&self.bodies, self.owner[m] as usize, self.offset[m])
+        let p = self.owner[m] as usize;
+        rigid_velocity(
+            self.bodies.velocity[p],
+            self.bodies.omega[p],
+            self.offset[m],
+        )
     }
 
     /// Sum of the marker forces on the fluid in the last stage, N.
@@ -809,7 +813,8 @@ impl<K: DeltaKernel> StageForcing for Ibm<K> {
                 .enumerate()
                 .with_min_len(512)
                 .for_each(|(r, (f, v))| {
-                    let wall = marker_velocity(bodies, cache.owner[r] as usize, cache.offset[r]);
+                    let p = cache.owner[r] as usize;
+                    let wall = rigid_velocity(bodies.velocity[p], bodies.omega[p], cache.offset[r]);
                     let interpolated = cache.stencils.interpolate(r, fields);
                     if iteration == 0 {
                         *f = [0.0; 3];

@@ -24,7 +24,7 @@
 //! when both cover it at once). The links are kept between updates: only those at cells
 //! whose owner changed are dropped or found anew.
 
-use crate::ibm::cross;
+use crate::ibm::{cross, rigid_velocity};
 use granflow_core::{Error, Result};
 use granflow_fluid::lbm::lattice::{D3Q19, Lattice};
 use granflow_fluid::lbm::moving::{CellChange, MovingLinks, PaddedLink};
@@ -330,13 +330,6 @@ impl MovingLinks for SphereLinks<'_> {
             sum.1[a] += t[a];
         }
     }
-}
-
-/// The velocity V + Omega x r of a rigid body's point at `r` from its centre.
-#[inline(always)]
-fn rigid_velocity(v: [f64; 3], omega: [f64; 3], r: [f64; 3]) -> [f64; 3] {
-    let w = cross(omega, r);
-    std::array::from_fn(|a| v[a] + w[a])
 }
 
 fn norm2(d: [f64; 3]) -> f64 {
