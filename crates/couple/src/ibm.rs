@@ -32,6 +32,7 @@ use granflow_fluid::cfd::StageForcing;
 use granflow_fluid::cfd::boundary::Boundary;
 use granflow_fluid::cfd::layout::Layout;
 use granflow_fluid::cfd::momentum::FaceRange;
+use granflow_fluid::lbm::kernel::Isa;
 use rayon::prelude::*;
 
 /// The CFD settings of a resolved-particle run: forward Euler (one forcing per step, so the
@@ -225,18 +226,28 @@ impl Stencil {
     /// sum D u over the stencil
     #[inline]
     pub fn interpolate(&self, u: &[f64]) -> f64 {
+        // per x-point i and plane k, the rows j weighted and summed; then the planes; then
+        // the x weights: the order in which [`MarkerStencils`] reads rows of adjacent faces
+        // as vectors, with short chains of dependent additions
         let p = self.points;
-        let mut sum = 0.0;
+        let mut lane = [0.0; 4];
         for k in 0..p {
+            let mut part = [0.0; 4];
             for j in 0..p {
                 let wjk = self.w[1][j] * self.w[2][k];
                 let base = self.off[1][j] + self.off[2][k];
-                let mut row = 0.0;
                 for i in 0..p {
-                    row += self.w[0][i] * u[base + self.off[0][i]];
+                    let term = wjk * u[base + self.off[0][i]];
+                    part[i] = if j == 0 { term } else { part[i] + term };
                 }
-                sum += wjk * row;
             }
+            for i in 0..p {
+                lane[i] = if k == 0 { part[i] } else { lane[i] + part[i] };
+            }
+        }
+        let mut sum = self.w[0][0] * lane[0];
+        for (wi, li) in self.w[0][1..p].iter().zip(&lane[1..p]) {
+            sum += wi * li;
         }
         sum
     }
@@ -296,6 +307,8 @@ fn grid_order(mac: &MacGrid, positions: &[[f64; 3]]) -> Vec<u32> {
 /// The arithmetic is [`Stencil::interpolate`] and [`Stencil::spread`]'s, term for term.
 struct MarkerStencils {
     points: usize,
+    /// the passes run compiled for AVX2 (the CPU has it)
+    avx2: bool,
     off: Vec<u32>,
     w: Vec<f64>,
     unknown: Vec<u64>,
@@ -337,6 +350,7 @@ impl MarkerStencils {
             });
         MarkerStencils {
             points: p,
+            avx2: Isa::detect() != Isa::Baseline,
             off,
             w,
             unknown,
@@ -350,47 +364,116 @@ impl MarkerStencils {
         &self.off[at..at + p]
     }
 
-    /// Per component, sum D u over its stencil at place `r`.
-    #[inline]
-    fn interpolate(&self, r: usize, u: [&[f64]; 3]) -> [f64; 3] {
+    /// The three components interpolated at the places `first..first + out.len()`, with
+    /// AVX2 where the CPU has it (the same operations in the same order: the same bits).
+    fn interpolate_range(&self, first: usize, u: [&[f64]; 3], out: &mut [[f64; 3]]) {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` is set only where the CPU has AVX2
+            return unsafe { self.interpolate_range_avx2(first, u, out) };
+        }
+        self.interpolate_range_plain(first, u, out)
+    }
+
+    /// [`MarkerStencils::interpolate_range`] compiled for AVX2.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn interpolate_range_avx2(&self, first: usize, u: [&[f64]; 3], out: &mut [[f64; 3]]) {
+        self.interpolate_range_with::<true>(first, u, out)
+    }
+
+    fn interpolate_range_plain(&self, first: usize, u: [&[f64]; 3], out: &mut [[f64; 3]]) {
+        self.interpolate_range_with::<false>(first, u, out)
+    }
+
+    /// `AVX`: the rows are read with AVX2 instructions (only where the caller runs with
+    /// AVX2 enabled).
+    #[inline(always)]
+    fn interpolate_range_with<const AVX: bool>(
+        &self,
+        first: usize,
+        u: [&[f64]; 3],
+        out: &mut [[f64; 3]],
+    ) {
         match self.points {
-            2 => self.interpolate_n::<2>(r, u),
-            3 => self.interpolate_n::<3>(r, u),
-            _ => self.interpolate_n::<4>(r, u),
+            2 => {
+                for (i, o) in out.iter_mut().enumerate() {
+                    *o = self.interpolate_n::<2, false>(first + i, u);
+                }
+            }
+            3 => {
+                for (i, o) in out.iter_mut().enumerate() {
+                    *o = self.interpolate_n::<3, AVX>(first + i, u);
+                }
+            }
+            _ => {
+                for (i, o) in out.iter_mut().enumerate() {
+                    *o = self.interpolate_n::<4, AVX>(first + i, u);
+                }
+            }
         }
     }
 
+    /// Per component, sum D u over its stencil at place `r`, in [`Stencil::interpolate`]'s
+    /// order. With `AVX` each row of P <= 4 adjacent faces is read as one vector of four
+    /// (the lanes past P are read and not used); a row that wraps on a periodic x axis, or
+    /// that would read past the array's end, is read face by face, with the same
+    /// operations, as is every row without `AVX`.
     #[inline(always)]
-    fn interpolate_n<const P: usize>(&self, r: usize, u: [&[f64]; 3]) -> [f64; 3] {
-        let off: [[[u32; P]; 2]; 3] = self.axes(&self.off, r);
-        let w: [[[f64; P]; 2]; 3] = self.axes(&self.w, r);
+    fn interpolate_n<const P: usize, const AVX: bool>(&self, r: usize, u: [&[f64]; 3]) -> [f64; 3] {
+        let off = self.axes::<u32, P>(&self.off, r);
+        let w = self.axes::<f64, P>(&self.w, r);
         let mut out = [0.0; 3];
         for (a, (out, ua)) in out.iter_mut().zip(u).enumerate() {
             // the 1-D stencils of component a: face on its own axis, centre on the others
             let v = |b: usize| usize::from(a != b);
             let (ox, oy, oz) = (&off[0][v(0)], &off[1][v(1)], &off[2][v(2)]);
             let (wx, wy, wz) = (&w[0][v(0)], &w[1][v(1)], &w[2][v(2)]);
-            // a row of P adjacent faces unless the stencil wraps on a periodic x axis
-            let adjacent = (1..P).all(|i| ox[i] == ox[0] + i as u32);
-            let mut sum = 0.0;
-            for k in 0..P {
-                for j in 0..P {
-                    let wjk = wy[j] * wz[k];
-                    let base = (oy[j] + oz[k]) as usize;
-                    let mut row = 0.0;
-                    if adjacent {
-                        let start = base + ox[0] as usize;
-                        let line: &[f64; P] = ua[start..start + P].try_into().expect("P faces");
+            let wjk: [[f64; P]; P] =
+                std::array::from_fn(|k| std::array::from_fn(|j| wy[j] * wz[k]));
+            let mut lane = [0.0; 4];
+            #[cfg(target_arch = "x86_64")]
+            let vector = AVX && P <= 4 && {
+                let adjacent = (1..P).all(|i| ox[i] == ox[0] + i as u32);
+                let reach = oy.iter().max().copied().unwrap_or(0) as usize
+                    + oz.iter().max().copied().unwrap_or(0) as usize
+                    + ox[0] as usize
+                    + 4;
+                adjacent && reach <= ua.len()
+            };
+            #[cfg(not(target_arch = "x86_64"))]
+            let vector = false;
+            if vector {
+                #[cfg(target_arch = "x86_64")]
+                {
+                    let start: [[usize; P]; P] = std::array::from_fn(|k| {
+                        std::array::from_fn(|j| (oy[j] + oz[k] + ox[0]) as usize)
+                    });
+                    // SAFETY: AVX is set only where the caller runs with AVX2, and every
+                    // row start + 4 lies within `ua` (`reach`)
+                    lane = unsafe { rows_avx2::<P>(ua.as_ptr(), &start, &wjk) };
+                }
+            } else {
+                for k in 0..P {
+                    let mut part = [0.0; 4];
+                    for j in 0..P {
+                        let base = (oy[j] + oz[k]) as usize;
                         for i in 0..P {
-                            row += wx[i] * line[i];
-                        }
-                    } else {
-                        for i in 0..P {
-                            row += wx[i] * ua[base + ox[i] as usize];
+                            let term = wjk[k][j] * ua[base + ox[i] as usize];
+                            part[i] = if j == 0 { term } else { part[i] + term };
                         }
                     }
-                    sum += wjk * row;
+                    for i in 0..P {
+                        lane[i] = if k == 0 { part[i] } else { lane[i] + part[i] };
+                    }
                 }
+            }
+            let mut sum = wx[0] * lane[0];
+            for (wi, li) in wx[1..].iter().zip(&lane[1..P]) {
+                sum += wi * li;
             }
             *out = sum;
         }
@@ -399,45 +482,109 @@ impl MarkerStencils {
 
     /// The six 1-D stencils' entries of place `r` in `data` ([axis][face, centre][point]).
     #[inline(always)]
-    fn axes<T: Copy + Default, const P: usize>(&self, data: &[T], r: usize) -> [[[T; P]; 2]; 3] {
+    fn axes<'a, T: Copy, const P: usize>(&self, data: &'a [T], r: usize) -> &'a [[[T; P]; 2]; 3] {
         let d = &data[r * 6 * P..(r + 1) * 6 * P];
-        std::array::from_fn(|b| {
-            std::array::from_fn(|v| std::array::from_fn(|q| d[(b * 2 + v) * P + q]))
-        })
+        // SAFETY: `d` holds exactly 6 P entries of T, laid out as [[[T; P]; 2]; 3] is
+        unsafe { &*(d.as_ptr() as *const [[[T; P]; 2]; 3]) }
     }
 
-    /// Per component a, u_a += value[a] D on the unknown faces of its stencil at place `r`,
-    /// where they fall in `slab` (the padded array's entries from `lo` on, whole z-planes).
-    #[inline]
-    fn spread_within(&self, r: usize, slab: &mut [&mut [f64]; 3], lo: usize, value: [f64; 3]) {
+    /// Spreads the markers at `places` (in this order) into `slab` (the padded array's
+    /// entries from `lo` on, whole z-planes), `value` indexed by place, with AVX2 where the
+    /// CPU has it (the same operations in the same order: the same bits).
+    fn spread_places(
+        &self,
+        places: &[u32],
+        slab: &mut [&mut [f64]; 3],
+        lo: usize,
+        value: &[[f64; 3]],
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` is set only where the CPU has AVX2
+            return unsafe { self.spread_places_avx2(places, slab, lo, value) };
+        }
+        self.spread_places_plain(places, slab, lo, value)
+    }
+
+    /// [`MarkerStencils::spread_places`] compiled for AVX2.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn spread_places_avx2(
+        &self,
+        places: &[u32],
+        slab: &mut [&mut [f64]; 3],
+        lo: usize,
+        value: &[[f64; 3]],
+    ) {
+        self.spread_places_with::<true>(places, slab, lo, value)
+    }
+
+    fn spread_places_plain(
+        &self,
+        places: &[u32],
+        slab: &mut [&mut [f64]; 3],
+        lo: usize,
+        value: &[[f64; 3]],
+    ) {
+        self.spread_places_with::<false>(places, slab, lo, value)
+    }
+
+    /// `AVX`: rows written with AVX2 instructions (only where the caller runs with AVX2
+    /// enabled).
+    #[inline(always)]
+    fn spread_places_with<const AVX: bool>(
+        &self,
+        places: &[u32],
+        slab: &mut [&mut [f64]; 3],
+        lo: usize,
+        value: &[[f64; 3]],
+    ) {
         match self.points {
-            2 => self.spread_within_n::<2>(r, slab, lo, value),
-            3 => self.spread_within_n::<3>(r, slab, lo, value),
-            _ => self.spread_within_n::<4>(r, slab, lo, value),
+            2 => {
+                for &r in places {
+                    self.spread_within_n::<2, false>(r as usize, slab, lo, value[r as usize]);
+                }
+            }
+            3 => {
+                for &r in places {
+                    self.spread_within_n::<3, AVX>(r as usize, slab, lo, value[r as usize]);
+                }
+            }
+            _ => {
+                for &r in places {
+                    self.spread_within_n::<4, AVX>(r as usize, slab, lo, value[r as usize]);
+                }
+            }
         }
     }
 
     #[inline(always)]
-    fn spread_within_n<const P: usize>(
+    fn spread_within_n<const P: usize, const AVX: bool>(
         &self,
         r: usize,
         slab: &mut [&mut [f64]; 3],
         lo: usize,
         value: [f64; 3],
     ) {
-        let off: [[[u32; P]; 2]; 3] = self.axes(&self.off, r);
-        let w: [[[f64; P]; 2]; 3] = self.axes(&self.w, r);
+        let off = self.axes::<u32, P>(&self.off, r);
+        let w = self.axes::<f64, P>(&self.w, r);
         let unknown = self.unknown[r];
         for (a, ua) in slab.iter_mut().enumerate() {
             let hi = lo + ua.len();
             let v = |b: usize| usize::from(a != b);
             let (ox, oy, oz) = (&off[0][v(0)], &off[1][v(1)], &off[2][v(2)]);
             // the weights where the point is an unknown face of component a, else zero
+            // (read in place where every point is one: a copy assembled in pieces and read
+            // back whole would stall on store forwarding)
             let all = (1u64 << (3 * P)) - 1;
-            let spread: [[f64; P]; 3] = if unknown >> (a * 3 * P) & all == all {
-                std::array::from_fn(|b| w[b][v(b)])
+            let masked: [[f64; P]; 3];
+            let spread: [&[f64; P]; 3] = if unknown >> (a * 3 * P) & all == all {
+                [&w[0][v(0)], &w[1][v(1)], &w[2][v(2)]]
             } else {
-                std::array::from_fn(|b| {
+                masked = std::array::from_fn(|b| {
                     std::array::from_fn(|q| {
                         if unknown >> ((a * 3 + b) * P + q) & 1 == 1 {
                             w[b][v(b)][q]
@@ -445,7 +592,8 @@ impl MarkerStencils {
                             0.0
                         }
                     })
-                })
+                });
+                [&masked[0], &masked[1], &masked[2]]
             };
             let adjacent = (1..P).all(|i| ox[i] == ox[0] + i as u32);
             for k in 0..P {
@@ -459,13 +607,18 @@ impl MarkerStencils {
                         continue;
                     }
                     let base = oy[j] as usize + plane - lo;
+                    let start = base + ox[0] as usize;
+                    #[cfg(target_arch = "x86_64")]
+                    if AVX && P <= 4 && adjacent && start + 4 <= ua.len() {
+                        // SAFETY: AVX is set only where the caller runs with AVX2; the four
+                        // faces from `start` lie in the slab
+                        unsafe { add_row_avx2::<P>(ua.as_mut_ptr().add(start), spread[0], wjk) };
+                        continue;
+                    }
                     if adjacent {
-                        let start = base + ox[0] as usize;
                         let line: &mut [f64; P] =
                             (&mut ua[start..start + P]).try_into().expect("P faces");
-                        for i in 0..P {
-                            line[i] += spread[0][i] * wjk;
-                        }
+                        add_row(line, spread[0], wjk);
                     } else {
                         for i in 0..P {
                             ua[base + ox[i] as usize] += spread[0][i] * wjk;
@@ -475,6 +628,102 @@ impl MarkerStencils {
             }
         }
     }
+}
+
+/// line[i] += s[i] wjk for a row of P adjacent faces, two faces per 16-byte vector where
+/// the target has them (the same operations per face: the same bits).
+#[inline(always)]
+fn add_row<const P: usize>(line: &mut [f64; P], s: &[f64; P], wjk: f64) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::*;
+        // SAFETY (the unsafe blocks): SSE2 is part of x86_64
+        let w = unsafe { _mm_set1_pd(wjk) };
+        let mut i = 0;
+        while i + 2 <= P {
+            // SAFETY: faces i and i + 1 lie within `line` and `s`
+            unsafe {
+                let at = line.as_mut_ptr().add(i);
+                let sum = _mm_add_pd(
+                    _mm_loadu_pd(at),
+                    _mm_mul_pd(_mm_loadu_pd(s.as_ptr().add(i)), w),
+                );
+                _mm_storeu_pd(at, sum);
+            }
+            i += 2;
+        }
+        if i < P {
+            line[i] += s[i] * wjk;
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    for i in 0..P {
+        line[i] += s[i] * wjk;
+    }
+}
+
+/// [`add_row`] as one 32-byte vector of four faces: lanes past P get -0.0 added, which
+/// leaves every value as it was (x + -0.0 = x, also for x = -0.0), so the store rewrites
+/// them unchanged.
+///
+/// # Safety
+/// The CPU must support AVX2, `at..at + 4` must be valid for writes and no other thread may
+/// touch them meanwhile.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn add_row_avx2<const P: usize>(at: *mut f64, s: &[f64; P], wjk: f64) {
+    use std::arch::x86_64::*;
+    let weight: [f64; 4] = std::array::from_fn(|i| if i < P { s[i] } else { 0.0 });
+    let term = _mm256_mul_pd(
+        unsafe { _mm256_loadu_pd(weight.as_ptr()) },
+        _mm256_set1_pd(wjk),
+    );
+    // lanes i >= P: -0.0 (the blend mask has bit i set for them)
+    let term = match P {
+        4 => term,
+        3 => _mm256_blend_pd::<0b1000>(term, _mm256_set1_pd(-0.0)),
+        2 => _mm256_blend_pd::<0b1100>(term, _mm256_set1_pd(-0.0)),
+        _ => _mm256_blend_pd::<0b1110>(term, _mm256_set1_pd(-0.0)),
+    };
+    unsafe { _mm256_storeu_pd(at, _mm256_add_pd(_mm256_loadu_pd(at), term)) };
+}
+
+/// Per x-lane i of P rows per plane and P planes (P <= 4) of four adjacent faces from
+/// `u + start[k][j]`: sum over k of (sum over j of wjk[k][j] u), each sum in index order, as
+/// [`Stencil::interpolate`] adds them (vector multiplies and adds, no fused multiply-add:
+/// the same bits as the scalar order).
+///
+/// # Safety
+/// The CPU must support AVX2, and `u + start[k][j] + 4` must lie within one allocation.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn rows_avx2<const P: usize>(
+    u: *const f64,
+    start: &[[usize; P]; P],
+    wjk: &[[f64; P]; P],
+) -> [f64; 4] {
+    use std::arch::x86_64::*;
+    let row = |k: usize, j: usize| unsafe {
+        _mm256_mul_pd(
+            _mm256_set1_pd(wjk[k][j]),
+            _mm256_loadu_pd(u.add(start[k][j])),
+        )
+    };
+    let plane = |k: usize| {
+        let mut part = row(k, 0);
+        for j in 1..P {
+            part = _mm256_add_pd(part, row(k, j));
+        }
+        part
+    };
+    let mut lane = plane(0);
+    for k in 1..P {
+        lane = _mm256_add_pd(lane, plane(k));
+    }
+    let mut out = [0.0; 4];
+    unsafe { _mm256_storeu_pd(out.as_mut_ptr(), lane) };
+    out
 }
 
 /// The markers' stencils in grid order, the positions they were made for, and per z-slab
@@ -807,22 +1056,31 @@ impl<K: DeltaKernel> StageForcing for Ibm<K> {
             // u += dt / rho * D F_m / dl^3 = D dV_m / dl^3 (w_m - u~_m)
             let t = std::time::Instant::now();
             let fields = [&u[0][..], &u[1][..], &u[2][..]];
+            const CHUNK: usize = 256;
             force
-                .par_iter_mut()
-                .zip(value.par_iter_mut())
+                .par_chunks_mut(CHUNK)
+                .zip(value.par_chunks_mut(CHUNK))
                 .enumerate()
-                .with_min_len(512)
-                .for_each(|(r, (f, v))| {
-                    let p = cache.owner[r] as usize;
-                    let wall = rigid_velocity(bodies.velocity[p], bodies.omega[p], cache.offset[r]);
-                    let interpolated = cache.stencils.interpolate(r, fields);
-                    if iteration == 0 {
-                        *f = [0.0; 3];
-                    }
-                    for a in 0..3 {
-                        let slip = wall[a] - interpolated[a];
-                        f[a] += rho_over_dt * cache.volume[r] * slip;
-                        v[a] = cache.volume[r] / cell_volume * slip;
+                .for_each(|(c, (f, v))| {
+                    let first = c * CHUNK;
+                    let mut interpolated = [[0.0; 3]; CHUNK];
+                    let interpolated = &mut interpolated[..f.len()];
+                    cache
+                        .stencils
+                        .interpolate_range(first, fields, interpolated);
+                    for (i, ((f, v), u_m)) in f.iter_mut().zip(v).zip(&*interpolated).enumerate() {
+                        let r = first + i;
+                        let p = cache.owner[r] as usize;
+                        let wall =
+                            rigid_velocity(bodies.velocity[p], bodies.omega[p], cache.offset[r]);
+                        if iteration == 0 {
+                            *f = [0.0; 3];
+                        }
+                        for a in 0..3 {
+                            let slip = wall[a] - u_m[a];
+                            f[a] += rho_over_dt * cache.volume[r] * slip;
+                            v[a] = cache.volume[r] / cell_volume * slip;
+                        }
                     }
                 });
             self.seconds_parts[0] += t.elapsed().as_secs_f64();
@@ -840,10 +1098,9 @@ impl<K: DeltaKernel> StageForcing for Ibm<K> {
                 .collect();
             slabs.into_par_iter().for_each(|(s, mut slab)| {
                 let lo = s * cache.slab_len;
-                for &r in &cache.slabs[s] {
-                    let r = r as usize;
-                    cache.stencils.spread_within(r, &mut slab, lo, value[r]);
-                }
+                cache
+                    .stencils
+                    .spread_places(&cache.slabs[s], &mut slab, lo, value);
             });
             self.seconds_parts[1] += t.elapsed().as_secs_f64();
         }
