@@ -111,7 +111,7 @@ fn draw<DB, Y>(
     series: &[Series],
     x_range: Range<f64>,
     y_range: Y,
-    log_y: bool,
+    (log_y, legend): (bool, SeriesLabelPosition),
 ) -> anyhow::Result<()>
 where
     DB: DrawingBackend,
@@ -186,7 +186,7 @@ where
     if series.iter().any(|s| !s.label.is_empty()) {
         chart
             .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
+            .position(legend)
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
             .label_font(("sans-serif", 15))
@@ -195,6 +195,67 @@ where
     }
     root.present().map_err(err)?;
     Ok(())
+}
+
+/// The corner of the plot where the legend hides the fewest points: the legend box's size
+/// is estimated from the labels (about 20 px per line, 8 px per character, on a plot area
+/// of about 690 x 480 px), each corner's box is counted, and the upper right wins ties,
+/// then the upper left, lower right, lower left. Line series count by their vertices.
+fn legend_corner(
+    series: &[Series],
+    x: &Range<f64>,
+    y: &Range<f64>,
+    log_y: bool,
+) -> SeriesLabelPosition {
+    let labels: Vec<&str> = series
+        .iter()
+        .map(|s| s.label.as_str())
+        .filter(|l| !l.is_empty())
+        .collect();
+    let longest = labels.iter().map(|l| l.chars().count()).max().unwrap_or(0);
+    let width = ((longest as f64 * 8.0 + 50.0) / 690.0).min(1.0);
+    let height = ((labels.len() as f64 * 20.0 + 16.0) / 480.0).min(1.0);
+    let unit = |v: f64, r: &Range<f64>, log: bool| {
+        if log {
+            (v.ln() - r.start.ln()) / (r.end.ln() - r.start.ln())
+        } else {
+            (v - r.start) / (r.end - r.start)
+        }
+    };
+    let points: Vec<(f64, f64)> = series
+        .iter()
+        .flat_map(|s| s.points.iter().copied())
+        .filter(|(px, py)| px.is_finite() && py.is_finite() && (!log_y || *py > 0.0))
+        .map(|(px, py)| (unit(px, x, false), unit(py, y, log_y)))
+        .collect();
+    let hidden = |right: bool, upper: bool| {
+        points
+            .iter()
+            .filter(|(u, v)| {
+                let in_x = if right {
+                    *u >= 1.0 - width
+                } else {
+                    *u <= width
+                };
+                let in_y = if upper {
+                    *v >= 1.0 - height
+                } else {
+                    *v <= height
+                };
+                in_x && in_y
+            })
+            .count()
+    };
+    [
+        (SeriesLabelPosition::UpperRight, hidden(true, true)),
+        (SeriesLabelPosition::UpperLeft, hidden(false, true)),
+        (SeriesLabelPosition::LowerRight, hidden(true, false)),
+        (SeriesLabelPosition::LowerLeft, hidden(false, false)),
+    ]
+    .into_iter()
+    .min_by_key(|&(_, n)| n)
+    .map(|(corner, _)| corner)
+    .expect("four corners")
 }
 
 /// 800x600 PNG: title, axis labels, legend, auto ranges with 5% padding (handle a single point / zero range / NaN-free assumption); log_y optional.
@@ -219,17 +280,26 @@ pub fn plot(
     let root = BitMapBackend::new(path, (WIDTH, HEIGHT)).into_drawing_area();
     if log_y {
         let y = log_range(finite().map(|p| p.1));
+        let legend = legend_corner(series, &x_range, &y, true);
         draw(
             &root,
             (title, x_label, y_label),
             series,
             x_range,
             y.log_scale(),
-            true,
+            (true, legend),
         )
     } else {
         let y = linear_range(finite().map(|p| p.1));
-        draw(&root, (title, x_label, y_label), series, x_range, y, false)
+        let legend = legend_corner(series, &x_range, &y, false);
+        draw(
+            &root,
+            (title, x_label, y_label),
+            series,
+            x_range,
+            y,
+            (false, legend),
+        )
     }
     .with_context(|| format!("writing plot {}", path.display()))
 }
@@ -415,6 +485,29 @@ mod tests {
         plot(&path, "empty", "x", "y", &[], false).unwrap();
         png_ok(&path);
         std::fs::remove_file(&path).ok();
+    }
+
+    #[test]
+    fn the_legend_goes_to_the_emptiest_corner() {
+        let series = |points: Vec<(f64, f64)>| {
+            vec![Series {
+                label: "computed".into(),
+                points,
+                style: Style::Markers,
+            }]
+        };
+        let corner = |points: Vec<(f64, f64)>| {
+            let s = series(points);
+            let x = linear_range(s[0].points.iter().map(|p| p.0));
+            let y = linear_range(s[0].points.iter().map(|p| p.1));
+            legend_corner(&s, &x, &y, false)
+        };
+        // rising data (a drag law against solid fraction): the upper right is taken
+        let rising: Vec<(f64, f64)> = (0..20).map(|i| (i as f64, (i * i) as f64)).collect();
+        assert!(matches!(corner(rising), SeriesLabelPosition::UpperLeft));
+        // falling data: the upper right is free, and wins the tie
+        let falling: Vec<(f64, f64)> = (0..20).map(|i| (i as f64, -(i as f64))).collect();
+        assert!(matches!(corner(falling), SeriesLabelPosition::UpperRight));
     }
 
     #[test]
