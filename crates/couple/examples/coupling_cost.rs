@@ -3,7 +3,8 @@
 //! `cargo run --release -p granflow-couple --example coupling_cost [STEPS]`
 //! - CFD: wall time per step of the bare fluid step, of the step with an idle forcing (what
 //!   the step itself adds for a forcing: a ghost refill) and of the step with Uhlmann
-//!   forcing (1 and 3 forcing iterations), the coupling's share and its cost per marker;
+//!   forcing (1 and 3 forcing iterations; and 1 with the spheres moving, their stencils
+//!   made afresh every step), the coupling's share and its cost per marker;
 //!   the four runs step in turn, in rounds of 5 steps, STEPS / 5 rounds, each keeping its
 //!   fastest;
 //! - LBM: cell updates per second with the spheres (Bouzidi links) against the bare lattice,
@@ -63,14 +64,22 @@ fn main() {
         // 5 steps, each run's fastest round kept (with the coupling's time in that round)
         let mut bare = cfd();
         let dt = 0.9 * bare.limits_with_floor(1e-3).min();
-        let mut forced: Vec<(usize, Cfd, Ibm<Roma3>)> = [1, 3]
+        // (forcing iterations, moving spheres): the moving spheres translate by 1e-3 cells
+        // per step, so that the stencils are made afresh every step
+        let mut forced: Vec<((usize, bool), Cfd, Ibm<Roma3>)> = [(1, false), (3, false), (1, true)]
             .into_iter()
-            .map(|iterations| {
+            .map(|(iterations, moving)| {
                 let c = cfd();
-                let bodies =
+                let mut bodies =
                     Bodies::at_rest(geo.centres.clone(), vec![0.5 * geo.input_diameter; 54]);
+                if moving {
+                    let speed = 1e-3 * side / n as f64 / dt;
+                    for v in &mut bodies.velocity {
+                        *v = [speed, 0.5 * speed, 0.25 * speed];
+                    }
+                }
                 let ibm = Ibm::<Roma3>::new(&c, bodies, iterations, 0.0).unwrap();
-                (iterations, c, ibm)
+                ((iterations, moving), c, ibm)
             })
             .collect();
         let (round, rounds) = (5, (steps / 5).max(2));
@@ -85,7 +94,7 @@ fn main() {
         let mut idle = cfd();
         let mut t_idle = f64::INFINITY;
         let mut t_bare = f64::INFINITY;
-        let mut best = vec![(f64::INFINITY, 0.0, [0.0; 2]); forced.len()];
+        let mut best = vec![(f64::INFINITY, 0.0, [0.0; 3]); forced.len()];
         for _ in 0..rounds {
             let t = Instant::now();
             for _ in 0..round {
@@ -101,6 +110,11 @@ fn main() {
                 let (s0, p0) = (ibm.seconds, ibm.seconds_parts);
                 let t = Instant::now();
                 for _ in 0..round {
+                    for (x, v) in ibm.bodies.centre.iter_mut().zip(&ibm.bodies.velocity) {
+                        for a in 0..3 {
+                            x[a] += v[a] * dt;
+                        }
+                    }
                     c.step_forced(dt, ibm).unwrap();
                 }
                 let s = t.elapsed().as_secs_f64() / round as f64;
@@ -120,14 +134,21 @@ fn main() {
             1e3 * t_bare,
             1e3 * t_idle
         );
-        for ((iterations, _, ibm), &(total, coupling, parts)) in forced.iter().zip(&best) {
+        for (((iterations, moving), _, ibm), &(total, coupling, parts)) in forced.iter().zip(&best)
+        {
+            let spheres = if *moving {
+                "moving spheres (stencils made every step)"
+            } else {
+                "spheres at rest"
+            };
             println!(
-                "CFD + IBM, {iterations} forcing iteration(s): step {:.2} ms = {:.0} % more than the bare step; coupling {:.2} ms (interpolation {:.2}, spreading {:.2}) = {:.0} % of the bare step, {:.0} ns per marker and iteration ({} markers)",
+                "CFD + IBM, {spheres}, {iterations} forcing iteration(s): step {:.2} ms = {:.0} % more than the bare step; coupling {:.2} ms (interpolation {:.2}, spreading {:.2}, stencils {:.2}) = {:.0} % of the bare step, {:.0} ns per marker and iteration ({} markers)",
                 1e3 * total,
                 100.0 * (total / t_bare - 1.0),
                 1e3 * coupling,
                 1e3 * parts[0],
                 1e3 * parts[1],
+                1e3 * parts[2],
                 100.0 * coupling / t_bare,
                 1e9 * coupling / (ibm.markers() * iterations) as f64,
                 ibm.markers()

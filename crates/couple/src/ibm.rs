@@ -275,25 +275,44 @@ impl Stencil {
 const SLAB_PLANES: usize = 8;
 
 /// The markers in the order of the grid cells that hold them (z, then y, then x; periodic
-/// axes wrapped; ties in marker order): a pass over the markers in this order runs through
-/// the grid plane by plane, and the markers that reach a z-slab lie close together.
+/// axes wrapped, others clamped to the padded grid; ties in marker order): a pass over the
+/// markers in this order runs through the grid plane by plane, and the markers that reach a
+/// z-slab lie close together. Each marker's key (padded cell index, marker index) is made
+/// once and the keys sorted in parallel: they are unique, so the order is the same for any
+/// number of threads.
 fn grid_order(mac: &MacGrid, positions: &[[f64; 3]]) -> Vec<u32> {
-    let cell = |x: [f64; 3]| -> [i64; 3] {
-        std::array::from_fn(|b| {
-            let i = ((x[b] - mac.origin[b]) / mac.h[b]).floor() as i64;
-            if mac.periodic[b] {
-                i.rem_euclid(mac.lay.n[b] as i64)
+    let lay = &mac.lay;
+    let cell = |x: [f64; 3]| -> u64 {
+        let mut index = 0u64;
+        for b in (0..3).rev() {
+            let n = lay.n[b] as i64;
+            let g = lay.g[b] as i64;
+            let i = floor_index((x[b] - mac.origin[b]) / mac.h[b]) as i64;
+            let i = if mac.periodic[b] {
+                i.rem_euclid(n)
             } else {
-                i
-            }
-        })
+                i.clamp(-g, n + g - 1)
+            };
+            index = index * (n + 2 * g) as u64 + (i + g) as u64;
+        }
+        index
     };
-    let mut order: Vec<u32> = (0..positions.len() as u32).collect();
-    order.sort_by_key(|&m| {
-        let c = cell(positions[m as usize]);
-        (c[2], c[1], c[0])
-    });
-    order
+    let mut keys: Vec<u64> = positions
+        .par_iter()
+        .enumerate()
+        .with_min_len(1024)
+        .map(|(m, &x)| cell(x) << 32 | m as u64)
+        .collect();
+    keys.par_sort_unstable();
+    keys.into_iter().map(|k| k as u32).collect()
+}
+
+/// floor(x) for finite x of moderate size, without a library call (the x86-64 baseline has
+/// no rounding instruction): the same value as `x.floor() as isize`.
+#[inline(always)]
+pub(crate) fn floor_index(x: f64) -> isize {
+    let t = x as isize;
+    if (t as f64) > x { t - 1 } else { t }
 }
 
 /// The stencils of all markers, in grid order ([`grid_order`]), as 1-D stencils per axis:
@@ -315,13 +334,26 @@ struct MarkerStencils {
 }
 
 impl MarkerStencils {
-    fn new<K: DeltaKernel>(mac: &MacGrid, positions: &[[f64; 3]], order: &[u32]) -> MarkerStencils {
+    /// The stencils of the markers at `positions` (m), in `order`; `reuse` lends its
+    /// buffers (a cache made every step would otherwise map fresh pages every step).
+    fn new<K: DeltaKernel>(
+        mac: &MacGrid,
+        positions: &[[f64; 3]],
+        order: &[u32],
+        reuse: Option<MarkerStencils>,
+    ) -> MarkerStencils {
         let p = K::POINTS;
         let per = 6 * p;
         let m = order.len();
-        let mut off = vec![0u32; m * per];
-        let mut w = vec![0.0; m * per];
-        let mut unknown = vec![0u64; m];
+        let (mut off, mut w, mut unknown) = match reuse {
+            Some(old) => (old.off, old.w, old.unknown),
+            None => (Vec::new(), Vec::new(), Vec::new()),
+        };
+        // every entry is written below
+        off.resize(m * per, 0);
+        w.resize(m * per, 0.0);
+        unknown.clear();
+        unknown.resize(m, 0);
         off.par_chunks_mut(per)
             .zip(w.par_chunks_mut(per))
             .zip(unknown.par_iter_mut())
@@ -330,8 +362,10 @@ impl MarkerStencils {
             .for_each(|(((off, w), unknown), &mk)| {
                 let x = positions[mk as usize];
                 for (b, &xb) in x.iter().enumerate() {
+                    // as MacGrid::stencils computes it, one division for both stencils
+                    let at_grid = (xb - mac.origin[b]) / mac.h[b];
                     for (v, shift) in [0.0, 0.5].into_iter().enumerate() {
-                        let (first, wv) = K::stencil((xb - mac.origin[b]) / mac.h[b] - shift);
+                        let (first, wv) = K::stencil(at_grid - shift);
                         let stride = mac.lay.stride[b];
                         let g = mac.lay.g[b] as isize;
                         for (q, &wq) in wv.iter().enumerate().take(p) {
@@ -756,46 +790,84 @@ impl StencilCache {
         owner: &[u32],
         offset: &[[f64; 3]],
         volume: &[f64],
+        reuse: Option<StencilCache>,
     ) -> StencilCache {
+        // the buffers of the cache this one replaces (spheres that move get a new cache
+        // every step)
+        let mut cache = reuse.unwrap_or_else(|| StencilCache {
+            centres: Vec::new(),
+            rank: Vec::new(),
+            volume: Vec::new(),
+            owner: Vec::new(),
+            offset: Vec::new(),
+            stencils: MarkerStencils {
+                points: K::POINTS,
+                avx2: false,
+                off: Vec::new(),
+                w: Vec::new(),
+                unknown: Vec::new(),
+            },
+            slabs: Vec::new(),
+            slab_len: 0,
+        });
         let positions: Vec<[f64; 3]> = owner
-            .iter()
+            .par_iter()
             .zip(offset)
+            .with_min_len(1024)
             .map(|(&p, o)| {
                 let c = centres[p as usize];
                 [c[0] + o[0], c[1] + o[1], c[2] + o[2]]
             })
             .collect();
         let order = grid_order(mac, &positions);
-        let stencils = MarkerStencils::new::<K>(mac, &positions, &order);
-        let slab_len = SLAB_PLANES * mac.lay.stride[2];
-        let mut slabs = vec![Vec::new(); mac.lay.len().div_ceil(slab_len)];
-        for r in 0..order.len() {
-            let mut seen = [usize::MAX; 8];
-            let planes = stencils.planes(r, 2).iter().chain(stencils.planes(r, 0));
-            for (q, &z) in planes.enumerate() {
-                let s = z as usize / slab_len;
-                if !seen[..q].contains(&s) {
-                    slabs[s].push(r as u32);
+        cache.stencils = MarkerStencils::new::<K>(mac, &positions, &order, Some(cache.stencils));
+        cache.slab_len = SLAB_PLANES * mac.lay.stride[2];
+        let slab_count = mac.lay.len().div_ceil(cache.slab_len);
+        cache.slabs.resize_with(slab_count, Vec::new);
+        cache.slabs.truncate(slab_count);
+        for list in &mut cache.slabs {
+            list.clear();
+        }
+        // the slabs each place reaches (found in parallel; u32::MAX: none), then the lists
+        let (stencils, slab_len) = (&cache.stencils, cache.slab_len);
+        let reach: Vec<[u32; 8]> = (0..order.len())
+            .into_par_iter()
+            .with_min_len(1024)
+            .map(|r| {
+                let mut seen = [u32::MAX; 8];
+                let planes = stencils.planes(r, 2).iter().chain(stencils.planes(r, 0));
+                for (q, &z) in planes.enumerate() {
+                    let s = (z as usize / slab_len) as u32;
+                    if !seen[..q].contains(&s) {
+                        seen[q] = s;
+                    }
                 }
-                seen[q] = s;
+                seen
+            })
+            .collect();
+        for (r, slabs) in reach.iter().enumerate() {
+            for &s in slabs.iter().filter(|&&s| s != u32::MAX) {
+                cache.slabs[s as usize].push(r as u32);
             }
         }
-        StencilCache {
-            volume: order.iter().map(|&m| volume[m as usize]).collect(),
-            centres: centres.to_vec(),
-            owner: order.iter().map(|&m| owner[m as usize]).collect(),
-            offset: order.iter().map(|&m| offset[m as usize]).collect(),
-            rank: {
-                let mut rank = vec![0; order.len()];
-                for (r, &mk) in order.iter().enumerate() {
-                    rank[mk as usize] = r as u32;
-                }
-                rank
-            },
-            stencils,
-            slabs,
-            slab_len,
+        cache.volume.clear();
+        cache
+            .volume
+            .extend(order.iter().map(|&m| volume[m as usize]));
+        cache.centres.clear();
+        cache.centres.extend_from_slice(centres);
+        cache.owner.clear();
+        cache.owner.extend(order.iter().map(|&m| owner[m as usize]));
+        cache.offset.clear();
+        cache
+            .offset
+            .extend(order.iter().map(|&m| offset[m as usize]));
+        cache.rank.clear();
+        cache.rank.resize(order.len(), 0);
+        for (r, &mk) in order.iter().enumerate() {
+            cache.rank[mk as usize] = r as u32;
         }
+        cache
     }
 }
 
@@ -899,8 +971,9 @@ pub struct Ibm<K: DeltaKernel> {
     cell_volume: f64,
     /// wall time in the coupling, s
     pub seconds: f64,
-    /// of which in interpolation (with the forces) and in spreading, s
-    pub seconds_parts: [f64; 2],
+    /// of which in interpolation (with the forces), in spreading, and in making the
+    /// stencils (once for spheres at rest, every step for moving ones), s
+    pub seconds_parts: [f64; 3],
     /// the stencils of every marker, and the sphere centres they were made for
     cache: Option<StencilCache>,
     scratch: Scratch,
@@ -983,7 +1056,7 @@ impl<K: DeltaKernel> Ibm<K> {
             density: cfd.settings.density,
             cell_volume: g.cell_volume(),
             seconds: 0.0,
-            seconds_parts: [0.0; 2],
+            seconds_parts: [0.0; 3],
             cache: None,
             scratch: Scratch::default(),
             _kernel: std::marker::PhantomData,
@@ -1036,13 +1109,16 @@ impl<K: DeltaKernel> StageForcing for Ibm<K> {
             .as_ref()
             .is_none_or(|c| c.centres != self.bodies.centre)
         {
+            let t = std::time::Instant::now();
             self.cache = Some(StencilCache::new::<K>(
                 &mac,
                 &self.bodies.centre,
                 &self.owner,
                 &self.offset,
                 &self.volume,
+                self.cache.take(),
             ));
+            self.seconds_parts[2] += t.elapsed().as_secs_f64();
         }
         let cache = self.cache.as_ref().expect("made above");
         let cell_volume = self.cell_volume;

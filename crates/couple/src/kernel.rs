@@ -28,7 +28,12 @@ pub trait DeltaKernel: Copy + Send + Sync + 'static {
     /// the first index and the POINTS weights, which sum to one.
     #[inline]
     fn stencil(s: f64) -> (isize, [f64; 4]) {
-        let first = (s - Self::HALF_WIDTH).ceil() as isize;
+        // ceil without a library call (the x86-64 baseline has no rounding instruction)
+        let lowest = s - Self::HALF_WIDTH;
+        let first = {
+            let t = lowest as isize;
+            if (t as f64) < lowest { t + 1 } else { t }
+        };
         let mut w = [0.0; 4];
         for (p, wp) in w.iter_mut().enumerate().take(Self::POINTS) {
             *wp = Self::weight((first + p as isize) as f64 - s);
@@ -68,6 +73,34 @@ impl DeltaKernel for Roma3 {
         } else {
             0.0
         }
+    }
+
+    /// The three weights from one square root: with t = r of the middle point (|t| <= 1/2),
+    /// the outer points sit at |r| = 1 - t and 1 + t, where 1 - |r| = t and -t, so all
+    /// three weights share sqrt(1 - 3 t^2) (the stencils of moving markers are made every
+    /// step).
+    #[inline]
+    fn stencil(s: f64) -> (isize, [f64; 4]) {
+        let lowest = s - Self::HALF_WIDTH;
+        let first = {
+            let t = lowest as isize;
+            if (t as f64) < lowest { t + 1 } else { t }
+        };
+        let t = (first + 1) as f64 - s;
+        let root = (1.0 - 3.0 * t * t).max(0.0).sqrt();
+        // (5 - 3 |r| - root) / 6 at |r| = 1 -+ t, and (1 + root) / 3, by products (the
+        // divider is what the stencils of moving markers wait for)
+        const SIXTH: f64 = 1.0 / 6.0;
+        const THIRD: f64 = 1.0 / 3.0;
+        (
+            first,
+            [
+                (2.0 + 3.0 * t - root) * SIXTH,
+                (1.0 + root) * THIRD,
+                (2.0 - 3.0 * t - root) * SIXTH,
+                0.0,
+            ],
+        )
     }
 }
 
@@ -156,6 +189,29 @@ mod tests {
         moments::<Trilinear>();
         moments::<Roma3>();
         moments::<Peskin4>();
+    }
+
+    #[test]
+    fn the_roma_stencil_from_one_root_equals_the_kernel_point_by_point() {
+        // Roma3::stencil shares one square root among its three weights; the weights must
+        // be phi(r) of Roma, Peskin & Berger (1999) at each point (to round-off), and the
+        // first index the lowest point inside the support, also at the support's edges
+        for t in 0..=4000 {
+            let s = -3.0 + t as f64 * 0.0025;
+            let (first, w) = Roma3::stencil(s);
+            assert!(
+                (first as f64 - s) >= -1.5 && (first as f64 - s) < -0.5,
+                "first {first} at {s}"
+            );
+            for (p, &wp) in w.iter().enumerate().take(3) {
+                let exact = Roma3::weight((first + p as isize) as f64 - s);
+                assert!(
+                    (wp - exact).abs() < 1e-15,
+                    "point {p} at {s}: {wp} against {exact}"
+                );
+            }
+            assert_eq!(w[3], 0.0);
+        }
     }
 
     #[test]
