@@ -287,11 +287,11 @@ fn grid_order(mac: &MacGrid, positions: &[[f64; 3]]) -> Vec<u32> {
         for b in (0..3).rev() {
             let n = lay.n[b] as i64;
             let g = lay.g[b] as i64;
-            let i = floor_index((x[b] - mac.origin[b]) / mac.h[b]) as i64;
+            let i = floor_index((x[b] - mac.origin[b]) / mac.h[b]);
             let i = if mac.periodic[b] {
-                i.rem_euclid(n)
+                wrap(i, n as isize) as i64
             } else {
-                i.clamp(-g, n + g - 1)
+                (i as i64).clamp(-g, n + g - 1)
             };
             index = index * (n + 2 * g) as u64 + (i + g) as u64;
         }
@@ -836,8 +836,9 @@ impl StencilCache {
             .map(|r| {
                 let mut seen = [u32::MAX; 8];
                 let planes = stencils.planes(r, 2).iter().chain(stencils.planes(r, 0));
+                let slab_len = slab_len as u32;
                 for (q, &z) in planes.enumerate() {
-                    let s = (z as usize / slab_len) as u32;
+                    let s = z / slab_len;
                     if !seen[..q].contains(&s) {
                         seen[q] = s;
                     }
