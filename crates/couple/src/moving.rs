@@ -257,12 +257,10 @@ impl LinkFrame {
         let d = self.offset(rec);
         let q = rec.q as usize;
         let c = D3Q19::C[q];
-        // |c_q|^2 is 1 or 2: the division by it is exact as a product
-        let (cc, inv_cc) = if c[0] * c[0] + c[1] * c[1] + c[2] * c[2] == 1 {
-            (1.0, 1.0)
-        } else {
-            (2.0, 0.5)
-        };
+        // |c_q|^2 is 1 or 2: the division by it is exact as a product, by 1.5 - cc / 2
+        // (exactly 1 or 1/2; no branch on the link's direction)
+        let cc = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]) as f64;
+        let inv_cc = 1.5 - 0.5 * cc;
         let dc = d[0] * c[0] as f64 + d[1] * c[1] as f64 + d[2] * c[2] as f64;
         let disc = (dc * dc - cc * (norm2(d) - self.r2)).max(0.0);
         ((-dc - disc.sqrt()) * inv_cc).clamp(1e-6, 1.0)

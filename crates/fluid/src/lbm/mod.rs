@@ -543,21 +543,28 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         let frac = frac.clamp(1e-6, 1.0);
         let qb = L::opposite(q);
         let source = q * self.plane + cell;
-        if frac < 0.5 {
-            let behind = self.neighbour(cell, qb);
-            if self.tag[behind] == FLUID || self.tag[behind] == GHOST {
-                (q * self.plane + behind, 2.0 * frac, 1.0 - 2.0 * frac, 1.0)
-            } else {
-                (source, 1.0, 0.0, 1.0)
-            }
+        // both branches' values first, then a choice between them: whether a link's wall
+        // lies nearer than half way is as good as random from one link to the next (the
+        // links of moving spheres are all made afresh every step), and a branch on it
+        // would be mispredicted half the time; `behind` lies in the lattice, as every
+        // neighbour of a fluid cell does
+        let behind = self.neighbour(cell, qb);
+        let open = {
+            let tag = self.tag[behind];
+            tag == FLUID || tag == GHOST
+        };
+        let near: (usize, f64, f64, f64) = if open {
+            (q * self.plane + behind, 2.0 * frac, 1.0 - 2.0 * frac, 1.0)
         } else {
-            (
-                qb * self.plane + cell,
-                0.5 / frac,
-                (2.0 * frac - 1.0) / (2.0 * frac),
-                0.5 / frac,
-            )
-        }
+            (source, 1.0, 0.0, 1.0)
+        };
+        let far = (
+            qb * self.plane + cell,
+            0.5 / frac,
+            (2.0 * frac - 1.0) / (2.0 * frac),
+            0.5 / frac,
+        );
+        if frac < 0.5 { near } else { far }
     }
 
     /// Ladd's moving-wall term of a link along c_q into a wall moving at `u` (lattice
