@@ -1339,6 +1339,100 @@ mod tests {
         }
     }
 
+    /// The AVX2 passes against the portable ones, bit for bit, for every kernel width, on a
+    /// periodic and a walled grid (rows that wrap or end at the array's end take the face-
+    /// by-face path in both).
+    fn vector_passes_match<K: DeltaKernel>(periodic: [bool; 3], seed: u64) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if !is_x86_feature_detected!("avx2") {
+                return;
+            }
+            let mac = grid(periodic);
+            let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+            let n = mac.lay.n;
+            let positions: Vec<[f64; 3]> = (0..600)
+                .map(|_| std::array::from_fn(|b| rng.random_range(0.0..n[b] as f64 * mac.h[b])))
+                .collect();
+            let order = grid_order(&mac, &positions);
+            let stencils = MarkerStencils::new::<K>(&mac, &positions, &order, None);
+            let field: Vec<Vec<f64>> = (0..3)
+                .map(|_| {
+                    (0..mac.lay.len())
+                        .map(|_| rng.random_range(-1.0..1.0))
+                        .collect()
+                })
+                .collect();
+            let fields = [&field[0][..], &field[1][..], &field[2][..]];
+            let m = positions.len();
+            let mut plain = vec![[0.0; 3]; m];
+            let mut vector = vec![[0.0; 3]; m];
+            stencils.interpolate_range_plain(0, fields, &mut plain);
+            // SAFETY: the CPU has AVX2 (checked above)
+            unsafe { stencils.interpolate_range_avx2(0, fields, &mut vector) };
+            for r in 0..m {
+                for a in 0..3 {
+                    assert_eq!(
+                        plain[r][a].to_bits(),
+                        vector[r][a].to_bits(),
+                        "{} interpolation, place {r}",
+                        K::NAME
+                    );
+                }
+            }
+            let value: Vec<[f64; 3]> = (0..m)
+                .map(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0)))
+                .collect();
+            let places: Vec<u32> = (0..m as u32).collect();
+            let (mut u_plain, mut u_vector) = (field.clone(), field.clone());
+            {
+                let [a, b, c] = &mut u_plain[..] else {
+                    unreachable!()
+                };
+                stencils.spread_places_plain(
+                    &places,
+                    &mut [&mut a[..], &mut b[..], &mut c[..]],
+                    0,
+                    &value,
+                );
+            }
+            {
+                let [a, b, c] = &mut u_vector[..] else {
+                    unreachable!()
+                };
+                // SAFETY: the CPU has AVX2 (checked above)
+                unsafe {
+                    stencils.spread_places_avx2(
+                        &places,
+                        &mut [&mut a[..], &mut b[..], &mut c[..]],
+                        0,
+                        &value,
+                    )
+                };
+            }
+            for a in 0..3 {
+                assert_ne!(u_plain[a], field[a], "spreading changed nothing");
+                let same = u_plain[a]
+                    .iter()
+                    .zip(&u_vector[a])
+                    .all(|(x, y)| x.to_bits() == y.to_bits());
+                assert!(same, "{} spreading, component {a}", K::NAME);
+            }
+        }
+    }
+
+    #[test]
+    fn vector_and_portable_passes_give_the_same_bits() {
+        for (s, periodic) in [[true; 3], [false; 3], [true, false, true]]
+            .into_iter()
+            .enumerate()
+        {
+            vector_passes_match::<Roma3>(periodic, s as u64);
+            vector_passes_match::<Peskin4>(periodic, 10 + s as u64);
+            vector_passes_match::<Trilinear>(periodic, 20 + s as u64);
+        }
+    }
+
     #[test]
     fn mapping_conserves_torque() {
         torque::<Trilinear>();
