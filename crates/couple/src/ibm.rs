@@ -25,7 +25,7 @@
 //! grid, each slab taking the markers that reach it in that order, so every face receives
 //! its terms in the same order for any number of threads (bit-identical results).
 
-use crate::kernel::DeltaKernel;
+use crate::kernel::{DeltaKernel, floor_index};
 use granflow_core::{Error, Result};
 use granflow_fluid::cfd::Cfd;
 use granflow_fluid::cfd::StageForcing;
@@ -307,23 +307,16 @@ fn grid_order(mac: &MacGrid, positions: &[[f64; 3]]) -> Vec<u32> {
     keys.into_iter().map(|k| k as u32).collect()
 }
 
-/// floor(x) for finite x of moderate size, without a library call (the x86-64 baseline has
-/// no rounding instruction): the same value as `x.floor() as isize`.
-#[inline(always)]
-pub(crate) fn floor_index(x: f64) -> isize {
-    let t = x as isize;
-    if (t as f64) > x { t - 1 } else { t }
-}
-
 /// The stencils of all markers, in grid order ([`grid_order`]), as 1-D stencils per axis:
 /// on each axis a velocity component's faces sit either at the grid lines (the axis of the
 /// component, "face") or half a cell off (the other two, "centre"), so six 1-D stencils of P
 /// points serve the three components (P = 3: 216 bytes per marker, against 888 for three
-/// full [`Stencil`]s: the forcing passes are bound by streaming them). Per marker, place r:
+/// full [`Stencil`]s, which both passes stream through). Per marker, place r:
 /// `off` and `w` hold [axis][face, centre][point] (padded-array offsets, stride times the
 /// wrapped padded index, and weights), `unknown` one bit per component, axis and point: the
 /// point is an unknown face of that component (spreading adds there, with the same weights).
 /// The arithmetic is [`Stencil::interpolate`] and [`Stencil::spread`]'s, term for term.
+#[derive(Default)]
 struct MarkerStencils {
     points: usize,
     /// the passes run compiled for AVX2 (the CPU has it)
@@ -334,21 +327,23 @@ struct MarkerStencils {
 }
 
 impl MarkerStencils {
-    /// The stencils of the markers at `positions` (m), in `order`; `reuse` lends its
-    /// buffers (a cache made every step would otherwise map fresh pages every step).
+    /// The stencils of the markers at `positions` (m), in `order`, in the buffers of
+    /// `reuse` (a cache made every step would otherwise map fresh pages every step).
     fn new<K: DeltaKernel>(
         mac: &MacGrid,
         positions: &[[f64; 3]],
         order: &[u32],
-        reuse: Option<MarkerStencils>,
+        reuse: MarkerStencils,
     ) -> MarkerStencils {
         let p = K::POINTS;
         let per = 6 * p;
         let m = order.len();
-        let (mut off, mut w, mut unknown) = match reuse {
-            Some(old) => (old.off, old.w, old.unknown),
-            None => (Vec::new(), Vec::new(), Vec::new()),
-        };
+        let MarkerStencils {
+            mut off,
+            mut w,
+            mut unknown,
+            ..
+        } = reuse;
         // every entry is written below
         off.resize(m * per, 0);
         w.resize(m * per, 0.0);
@@ -406,7 +401,7 @@ impl MarkerStencils {
             // SAFETY: `avx2` is set only where the CPU has AVX2
             return unsafe { self.interpolate_range_avx2(first, u, out) };
         }
-        self.interpolate_range_plain(first, u, out)
+        self.interpolate_range_with::<false>(first, u, out)
     }
 
     /// [`MarkerStencils::interpolate_range`] compiled for AVX2.
@@ -419,10 +414,6 @@ impl MarkerStencils {
         self.interpolate_range_with::<true>(first, u, out)
     }
 
-    fn interpolate_range_plain(&self, first: usize, u: [&[f64]; 3], out: &mut [[f64; 3]]) {
-        self.interpolate_range_with::<false>(first, u, out)
-    }
-
     /// `AVX`: the rows are read with AVX2 instructions (only where the caller runs with
     /// AVX2 enabled).
     #[inline(always)]
@@ -432,22 +423,21 @@ impl MarkerStencils {
         u: [&[f64]; 3],
         out: &mut [[f64; 3]],
     ) {
+        #[inline(always)]
+        fn each<const P: usize, const AVX: bool>(
+            s: &MarkerStencils,
+            first: usize,
+            u: [&[f64]; 3],
+            out: &mut [[f64; 3]],
+        ) {
+            for (i, o) in out.iter_mut().enumerate() {
+                *o = s.interpolate_n::<P, AVX>(first + i, u);
+            }
+        }
         match self.points {
-            2 => {
-                for (i, o) in out.iter_mut().enumerate() {
-                    *o = self.interpolate_n::<2, false>(first + i, u);
-                }
-            }
-            3 => {
-                for (i, o) in out.iter_mut().enumerate() {
-                    *o = self.interpolate_n::<3, AVX>(first + i, u);
-                }
-            }
-            _ => {
-                for (i, o) in out.iter_mut().enumerate() {
-                    *o = self.interpolate_n::<4, AVX>(first + i, u);
-                }
-            }
+            2 => each::<2, false>(self, first, u, out),
+            3 => each::<3, AVX>(self, first, u, out),
+            _ => each::<4, AVX>(self, first, u, out),
         }
     }
 
@@ -537,7 +527,7 @@ impl MarkerStencils {
             // SAFETY: `avx2` is set only where the CPU has AVX2
             return unsafe { self.spread_places_avx2(places, slab, lo, value) };
         }
-        self.spread_places_plain(places, slab, lo, value)
+        self.spread_places_with::<false>(places, slab, lo, value)
     }
 
     /// [`MarkerStencils::spread_places`] compiled for AVX2.
@@ -556,16 +546,6 @@ impl MarkerStencils {
         self.spread_places_with::<true>(places, slab, lo, value)
     }
 
-    fn spread_places_plain(
-        &self,
-        places: &[u32],
-        slab: &mut [&mut [f64]; 3],
-        lo: usize,
-        value: &[[f64; 3]],
-    ) {
-        self.spread_places_with::<false>(places, slab, lo, value)
-    }
-
     /// `AVX`: rows written with AVX2 instructions (only where the caller runs with AVX2
     /// enabled).
     #[inline(always)]
@@ -576,22 +556,22 @@ impl MarkerStencils {
         lo: usize,
         value: &[[f64; 3]],
     ) {
+        #[inline(always)]
+        fn each<const P: usize, const AVX: bool>(
+            s: &MarkerStencils,
+            places: &[u32],
+            slab: &mut [&mut [f64]; 3],
+            lo: usize,
+            value: &[[f64; 3]],
+        ) {
+            for &r in places {
+                s.spread_within_n::<P, AVX>(r as usize, slab, lo, value[r as usize]);
+            }
+        }
         match self.points {
-            2 => {
-                for &r in places {
-                    self.spread_within_n::<2, false>(r as usize, slab, lo, value[r as usize]);
-                }
-            }
-            3 => {
-                for &r in places {
-                    self.spread_within_n::<3, AVX>(r as usize, slab, lo, value[r as usize]);
-                }
-            }
-            _ => {
-                for &r in places {
-                    self.spread_within_n::<4, AVX>(r as usize, slab, lo, value[r as usize]);
-                }
-            }
+            2 => each::<2, false>(self, places, slab, lo, value),
+            3 => each::<3, AVX>(self, places, slab, lo, value),
+            _ => each::<4, AVX>(self, places, slab, lo, value),
         }
     }
 
@@ -764,6 +744,7 @@ unsafe fn rows_avx2<const P: usize>(
 /// the places whose stencil (of any component) reaches into the slab, in grid order.
 /// Spreading slab by slab adds to each face the same terms in the same order as spreading
 /// marker by marker in grid order: the same bits for any number of threads.
+#[derive(Default)]
 struct StencilCache {
     /// the sphere centres the markers sat at, m
     centres: Vec<[f64; 3]>,
@@ -794,22 +775,7 @@ impl StencilCache {
     ) -> StencilCache {
         // the buffers of the cache this one replaces (spheres that move get a new cache
         // every step)
-        let mut cache = reuse.unwrap_or_else(|| StencilCache {
-            centres: Vec::new(),
-            rank: Vec::new(),
-            volume: Vec::new(),
-            owner: Vec::new(),
-            offset: Vec::new(),
-            stencils: MarkerStencils {
-                points: K::POINTS,
-                avx2: false,
-                off: Vec::new(),
-                w: Vec::new(),
-                unknown: Vec::new(),
-            },
-            slabs: Vec::new(),
-            slab_len: 0,
-        });
+        let mut cache = reuse.unwrap_or_default();
         let positions: Vec<[f64; 3]> = owner
             .par_iter()
             .zip(offset)
@@ -820,7 +786,8 @@ impl StencilCache {
             })
             .collect();
         let order = grid_order(mac, &positions);
-        cache.stencils = MarkerStencils::new::<K>(mac, &positions, &order, Some(cache.stencils));
+        let old = std::mem::take(&mut cache.stencils);
+        cache.stencils = MarkerStencils::new::<K>(mac, &positions, &order, old);
         cache.slab_len = SLAB_PLANES * mac.lay.stride[2];
         let slab_count = mac.lay.len().div_ceil(cache.slab_len);
         cache.slabs.resize_with(slab_count, Vec::new);
@@ -1355,7 +1322,8 @@ mod tests {
                 .map(|_| std::array::from_fn(|b| rng.random_range(0.0..n[b] as f64 * mac.h[b])))
                 .collect();
             let order = grid_order(&mac, &positions);
-            let stencils = MarkerStencils::new::<K>(&mac, &positions, &order, None);
+            let stencils =
+                MarkerStencils::new::<K>(&mac, &positions, &order, MarkerStencils::default());
             let field: Vec<Vec<f64>> = (0..3)
                 .map(|_| {
                     (0..mac.lay.len())
@@ -1367,7 +1335,7 @@ mod tests {
             let m = positions.len();
             let mut plain = vec![[0.0; 3]; m];
             let mut vector = vec![[0.0; 3]; m];
-            stencils.interpolate_range_plain(0, fields, &mut plain);
+            stencils.interpolate_range_with::<false>(0, fields, &mut plain);
             // SAFETY: the CPU has AVX2 (checked above)
             unsafe { stencils.interpolate_range_avx2(0, fields, &mut vector) };
             for r in 0..m {
@@ -1389,7 +1357,7 @@ mod tests {
                 let [a, b, c] = &mut u_plain[..] else {
                     unreachable!()
                 };
-                stencils.spread_places_plain(
+                stencils.spread_places_with::<false>(
                     &places,
                     &mut [&mut a[..], &mut b[..], &mut c[..]],
                     0,

@@ -14,6 +14,21 @@
 //!   phi(r) = (3 - 2|r| + sqrt(1 + 4|r| - 4 r^2)) / 8 on |r| <= 1,
 //!   phi(r) = (5 - 2|r| - sqrt(-7 + 12|r| - 4 r^2)) / 8 on 1 <= |r| <= 2.
 
+/// floor(x) for finite x of moderate size, without a library call (the x86-64 baseline has
+/// no rounding instruction): the same value as `x.floor() as isize`.
+#[inline(always)]
+pub(crate) fn floor_index(x: f64) -> isize {
+    let t = x as isize;
+    if (t as f64) > x { t - 1 } else { t }
+}
+
+/// ceil(x) as [`floor_index`] gives floor(x): the same value as `x.ceil() as isize`.
+#[inline(always)]
+pub(crate) fn ceil_index(x: f64) -> isize {
+    let t = x as isize;
+    if (t as f64) < x { t + 1 } else { t }
+}
+
 /// A 1-D discrete delta function phi(r), r in grid spacings.
 pub trait DeltaKernel: Copy + Send + Sync + 'static {
     /// the name in case files (`coupling.kernel`)
@@ -28,12 +43,7 @@ pub trait DeltaKernel: Copy + Send + Sync + 'static {
     /// the first index and the POINTS weights, which sum to one.
     #[inline]
     fn stencil(s: f64) -> (isize, [f64; 4]) {
-        // ceil without a library call (the x86-64 baseline has no rounding instruction)
-        let lowest = s - Self::HALF_WIDTH;
-        let first = {
-            let t = lowest as isize;
-            if (t as f64) < lowest { t + 1 } else { t }
-        };
+        let first = ceil_index(s - Self::HALF_WIDTH);
         let mut w = [0.0; 4];
         for (p, wp) in w.iter_mut().enumerate().take(Self::POINTS) {
             *wp = Self::weight((first + p as isize) as f64 - s);
@@ -81,11 +91,7 @@ impl DeltaKernel for Roma3 {
     /// step).
     #[inline]
     fn stencil(s: f64) -> (isize, [f64; 4]) {
-        let lowest = s - Self::HALF_WIDTH;
-        let first = {
-            let t = lowest as isize;
-            if (t as f64) < lowest { t + 1 } else { t }
-        };
+        let first = ceil_index(s - Self::HALF_WIDTH);
         let t = (first + 1) as f64 - s;
         let root = (1.0 - 3.0 * t * t).max(0.0).sqrt();
         // (5 - 3 |r| - root) / 6 at |r| = 1 -+ t, and (1 + root) / 3, by products (the

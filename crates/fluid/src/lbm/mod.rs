@@ -544,10 +544,10 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         let qb = L::opposite(q);
         let source = q * self.plane + cell;
         // both branches' values first, then a choice between them: whether a link's wall
-        // lies nearer than half way is as good as random from one link to the next (the
-        // links of moving spheres are all made afresh every step), and a branch on it
-        // would be mispredicted half the time; `behind` lies in the lattice, as every
-        // neighbour of a fluid cell does
+        // lies nearer than half way follows no pattern from one link to the next (the
+        // links of moving spheres are all made afresh every step), so a branch on it is
+        // often mispredicted; `behind` lies in the lattice, as every neighbour of a fluid
+        // cell does
         let behind = self.neighbour(cell, qb);
         let open = {
             let tag = self.tag[behind];
