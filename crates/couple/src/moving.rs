@@ -26,8 +26,9 @@
 
 use crate::ibm::{cross, rigid_velocity};
 use granflow_core::{Error, Result};
+use granflow_fluid::lbm::kernel::Isa;
 use granflow_fluid::lbm::lattice::{D3Q19, Lattice};
-use granflow_fluid::lbm::moving::{CellChange, MovingLinks, PaddedLink};
+use granflow_fluid::lbm::moving::{CellChange, LINK_BLOCK, LinkBlock, MovingLinks};
 use granflow_fluid::lbm::{Lbm, LbmBoundary, LbmSettings};
 use rayon::prelude::*;
 use std::collections::HashMap;
@@ -81,6 +82,8 @@ pub struct MovingSpheres {
     /// the geometry update's wall seconds by part: finding the cells that change, the
     /// links, the lattice's cells
     pub seconds_parts: [f64; 3],
+    /// the link arithmetic as AVX2 code (where the lattice's sweep uses AVX2 or wider)
+    avx2: bool,
 }
 
 /// The cells of one sphere's box, looked up per axis: for the unwrapped coordinate c in
@@ -252,26 +255,30 @@ impl LinkFrame {
 
     /// Where the link crosses the sphere: the fraction t of c_q from the fluid cell's centre,
     /// the smaller root of |d + t c_q| = r, kept in [1e-6, 1].
-    #[inline(always)]
+    #[cfg(test)]
     fn fraction(&self, rec: &LinkRecord) -> f64 {
-        let d = self.offset(rec);
-        let q = rec.q as usize;
-        let c = D3Q19::C[q];
+        self.crossing(self.offset(rec), direction(rec.q))
+    }
+
+    /// [`LinkFrame::fraction`] of the link from `d` (the fluid cell's centre relative to
+    /// the sphere's) along `c`.
+    #[inline(always)]
+    fn crossing(&self, d: [f64; 3], c: [f64; 3]) -> f64 {
         // |c_q|^2 is 1 or 2: the division by it is exact as a product, by 1.5 - cc / 2
         // (exactly 1 or 1/2; no branch on the link's direction)
-        let cc = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]) as f64;
+        let cc = c[0] * c[0] + c[1] * c[1] + c[2] * c[2];
         let inv_cc = 1.5 - 0.5 * cc;
-        let dc = d[0] * c[0] as f64 + d[1] * c[1] as f64 + d[2] * c[2] as f64;
+        let dc = d[0] * c[0] + d[1] * c[1] + d[2] * c[2];
         let disc = (dc * dc - cc * (norm2(d) - self.r2)).max(0.0);
         ((-dc - disc.sqrt()) * inv_cc).clamp(1e-6, 1.0)
     }
 
     /// The crossing point d + t c_q of the link at fraction `t`, relative to the centre.
-    #[inline(always)]
+    #[cfg(test)]
     fn point(&self, rec: &LinkRecord, t: f64) -> [f64; 3] {
         let d = self.offset(rec);
-        let c = D3Q19::C[rec.q as usize];
-        std::array::from_fn(|a| d[a] + t * c[a] as f64)
+        let c = direction(rec.q);
+        std::array::from_fn(|a| d[a] + t * c[a])
     }
 
     /// The surface velocity V + Omega x r at `r` from the centre.
@@ -279,6 +286,54 @@ impl LinkFrame {
     fn surface_velocity(&self, r: [f64; 3]) -> [f64; 3] {
         rigid_velocity(self.velocity, self.omega, r)
     }
+
+    /// Crossing fractions, points (the levers) and surface velocities of a whole block of
+    /// links from `d` along `c` (one array per component; entries past the block's length
+    /// hold finite leftovers that nothing reads): the arithmetic of [`LinkFrame::fraction`],
+    /// [`LinkFrame::point`] and [`LinkFrame::surface_velocity`], one link per lane.
+    #[inline(always)]
+    fn crossings(
+        &self,
+        d: &[[f64; LINK_BLOCK]; 3],
+        c: &[[f64; LINK_BLOCK]; 3],
+        block: &mut LinkBlock,
+    ) {
+        for k in 0..LINK_BLOCK {
+            let dk = [d[0][k], d[1][k], d[2][k]];
+            let ck = [c[0][k], c[1][k], c[2][k]];
+            let t = self.crossing(dk, ck);
+            let rb: [f64; 3] = std::array::from_fn(|a| dk[a] + t * ck[a]);
+            let u = self.surface_velocity(rb);
+            block.fraction[k] = t;
+            for a in 0..3 {
+                block.lever[a][k] = rb[a];
+                block.velocity[a][k] = u[a];
+            }
+        }
+    }
+
+    /// [`LinkFrame::crossings`] compiled for AVX2 (the same operations per lane, the same
+    /// bits).
+    ///
+    /// # Safety
+    /// The CPU must have AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn crossings_avx2(
+        &self,
+        d: &[[f64; LINK_BLOCK]; 3],
+        c: &[[f64; LINK_BLOCK]; 3],
+        block: &mut LinkBlock,
+    ) {
+        self.crossings(d, c, block)
+    }
+}
+
+/// c_q of D3Q19 as reals.
+#[inline(always)]
+fn direction(q: u8) -> [f64; 3] {
+    let c = D3Q19::C[q as usize];
+    [c[0] as f64, c[1] as f64, c[2] as f64]
 }
 
 /// The spheres' links as the lattice's moving links: one group per sphere, each summing the
@@ -286,12 +341,12 @@ impl LinkFrame {
 struct SphereLinks<'a> {
     records: &'a [Vec<LinkRecord>],
     frames: &'a [LinkFrame],
+    /// the block arithmetic as AVX2 code
+    avx2: bool,
 }
 
 impl MovingLinks for SphereLinks<'_> {
     type Sum = ([f64; 3], [f64; 3]);
-    /// the crossing point relative to the centre
-    type Lever = [f64; 3];
 
     fn groups(&self) -> usize {
         self.records.len()
@@ -302,30 +357,44 @@ impl MovingLinks for SphereLinks<'_> {
     }
 
     #[inline(always)]
-    fn link(&self, g: usize, k: usize) -> (PaddedLink, [f64; 3]) {
-        let (rec, frame) = (&self.records[g][k], &self.frames[g]);
-        let t = frame.fraction(rec);
-        let rb = frame.point(rec, t);
-        let link = PaddedLink {
-            cell: rec.padded as usize,
-            q: rec.q as usize,
-            fraction: t,
-            velocity: frame.surface_velocity(rb),
-        };
-        (link, rb)
+    fn fill(&self, g: usize, first: usize, block: &mut LinkBlock) {
+        let (records, frame) = (&self.records[g][first..first + block.len], &self.frames[g]);
+        // gathered per link, then the arithmetic for the whole block at once
+        let mut d = [[0.0; LINK_BLOCK]; 3];
+        let mut c = [[0.0; LINK_BLOCK]; 3];
+        for (k, rec) in records.iter().enumerate() {
+            let (dk, ck) = (frame.offset(rec), direction(rec.q));
+            for a in 0..3 {
+                d[a][k] = dk[a];
+                c[a][k] = ck[a];
+            }
+            block.cell[k] = rec.padded as usize;
+            block.q[k] = rec.q;
+        }
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` is set only where the CPU has AVX2
+            unsafe { frame.crossings_avx2(&d, &c, block) };
+            return;
+        }
+        frame.crossings(&d, &c, block);
     }
 
     #[inline(always)]
-    fn exchange(&self, l: &PaddedLink, rb: &[f64; 3], out: f64, back: f64, sum: &mut Self::Sum) {
-        // F = (f*_q + f_qbar) c_q - (f*_q - f_qbar) u_b, less the background 2 w_q c_q
-        let c = D3Q19::C[l.q];
-        let m = out + back - 2.0 * D3Q19::W[l.q];
-        let dm = out - back;
-        let f: [f64; 3] = std::array::from_fn(|a| m * c[a] as f64 - dm * l.velocity[a]);
-        let t = cross(*rb, f);
-        for a in 0..3 {
-            sum.0[a] += f[a];
-            sum.1[a] += t[a];
+    fn exchange(&self, block: &LinkBlock, sum: &mut Self::Sum) {
+        for k in 0..block.len {
+            // F = (f*_q + f_qbar) c_q - (f*_q - f_qbar) u_b, less the background 2 w_q c_q
+            let q = block.q[k];
+            let c = direction(q);
+            let (out, back) = (block.out[k], block.back[k]);
+            let m = out + back - 2.0 * D3Q19::W[q as usize];
+            let dm = out - back;
+            let f: [f64; 3] = std::array::from_fn(|a| m * c[a] - dm * block.velocity[a][k]);
+            let t = cross(std::array::from_fn(|a| block.lever[a][k]), f);
+            for a in 0..3 {
+                sum.0[a] += f[a];
+                sum.1[a] += t[a];
+            }
         }
     }
 }
@@ -490,6 +559,7 @@ impl MovingSpheres {
             seconds_geometry: 0.0,
             seconds_exchange: 0.0,
             seconds_parts: [0.0; 3],
+            avx2: Isa::detect() != Isa::Baseline,
         };
         s.wrap_centres();
         s.placed = s.centre.clone();
@@ -532,6 +602,11 @@ impl MovingSpheres {
     pub fn update_geometry(&mut self) -> Result<()> {
         let t0 = std::time::Instant::now();
         let r = self.rebuild_geometry();
+        if std::env::var_os("SORTQ").is_some() {
+            self.records
+                .par_iter_mut()
+                .for_each(|l| l.sort_unstable_by_key(|r| (r.q, r.padded)));
+        }
         self.seconds_geometry += t0.elapsed().as_secs_f64();
         r
     }
@@ -934,6 +1009,7 @@ impl MovingSpheres {
         let links = SphereLinks {
             records: &self.records,
             frames: &frames,
+            avx2: self.avx2,
         };
         let before = self.lbm.seconds_moving_links;
         let sums = self.lbm.step_with_moving_links(&links)?;

@@ -1,11 +1,20 @@
 //! A zero-initialised, 64-byte aligned array: the population lattices start on a cache
-//! line, so that the kernel's full-line stores are aligned.
+//! line, so that the kernel's full-line stores are aligned. Arrays of at least
+//! [`HUGE_PAGE`] bytes start on a 2 MiB boundary and ask Linux for transparent huge pages
+//! (`madvise(MADV_HUGEPAGE)`, effective where THP is in "madvise" or "always" mode) before
+//! their pages are first touched: the obstacle links of moving particles read populations
+//! scattered over every plane of the lattice, and with 4 KiB pages nearly each of those
+//! reads missed the TLB.
 
-use std::alloc::{Layout, alloc_zeroed, dealloc, handle_alloc_error};
+use std::alloc::{Layout, alloc, alloc_zeroed, dealloc, handle_alloc_error};
 use std::ops::{Deref, DerefMut};
 use std::ptr::NonNull;
 
 pub const ALIGN: usize = 64;
+
+/// Size and alignment of a transparent huge page on x86-64 and AArch64 Linux (4 KiB base
+/// pages), bytes.
+pub const HUGE_PAGE: usize = 2 << 20;
 
 pub struct AlignedBuf<T: Copy> {
     ptr: NonNull<T>,
@@ -21,17 +30,38 @@ impl<T: Copy> AlignedBuf<T> {
     pub fn zeroed(len: usize) -> Self {
         let layout = Self::layout(len);
         let ptr = if layout.size() == 0 {
-            NonNull::<T>::dangling()
+            NonNull::<T>::dangling().as_ptr()
+        } else if layout.align() == HUGE_PAGE {
+            // SAFETY: the layout has non-zero size
+            let p = unsafe { alloc(layout) };
+            if p.is_null() {
+                handle_alloc_error(layout);
+            }
+            #[cfg(target_os = "linux")]
+            // SAFETY: [p, p + size) is this allocation, page aligned; the advice only
+            // changes how its pages are backed (a refusal leaves 4 KiB pages)
+            unsafe {
+                libc::madvise(p as *mut libc::c_void, layout.size(), libc::MADV_HUGEPAGE);
+            }
+            // SAFETY: valid for size bytes; the first touch after the advice
+            unsafe { std::ptr::write_bytes(p, 0, layout.size()) };
+            p as *mut T
         } else {
             // SAFETY: the layout has non-zero size
             let p = unsafe { alloc_zeroed(layout) } as *mut T;
-            NonNull::new(p).unwrap_or_else(|| handle_alloc_error(layout))
+            NonNull::new(p)
+                .unwrap_or_else(|| handle_alloc_error(layout))
+                .as_ptr()
         };
+        // SAFETY: non-null (checked above, or dangling for size 0)
+        let ptr = unsafe { NonNull::new_unchecked(ptr) };
         AlignedBuf { ptr, len }
     }
 
     fn layout(len: usize) -> Layout {
-        Layout::from_size_align(len * std::mem::size_of::<T>(), ALIGN).expect("lattice size")
+        let bytes = len * std::mem::size_of::<T>();
+        let align = if bytes >= HUGE_PAGE { HUGE_PAGE } else { ALIGN };
+        Layout::from_size_align(bytes, align).expect("lattice size")
     }
 }
 

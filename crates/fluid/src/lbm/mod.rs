@@ -540,31 +540,33 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         q: usize,
         frac: f64,
     ) -> (usize, f64, f64, f64) {
-        let frac = frac.clamp(1e-6, 1.0);
+        let (second, open) = self.bounce_seconds(cell, q);
+        let (w1, w2, scale) = bouzidi_weights(frac, open);
+        (
+            second[(frac.clamp(BOUZIDI_MIN, 1.0) >= 0.5) as usize],
+            w1,
+            w2,
+            scale,
+        )
+    }
+
+    /// The two candidates for the second population of a bounce-back link from fluid cell
+    /// `cell` (padded) along c_q: [nearer than half way: f*_q(x - c_q), or f*_q(x) itself
+    /// where x - c_q is not fluid; farther: f*_qbar(x)], and whether x - c_q is fluid (or a
+    /// periodic ghost). `x - c_q` lies in the lattice, as every neighbour of a fluid cell.
+    #[inline(always)]
+    pub(crate) fn bounce_seconds(&self, cell: usize, q: usize) -> ([usize; 2], bool) {
         let qb = L::opposite(q);
         let source = q * self.plane + cell;
-        // both branches' values first, then a choice between them: whether a link's wall
-        // lies nearer than half way follows no pattern from one link to the next (the
-        // links of moving spheres are all made afresh every step), so a branch on it is
-        // often mispredicted; `behind` lies in the lattice, as every neighbour of a fluid
-        // cell does
         let behind = self.neighbour(cell, qb);
-        let open = {
-            let tag = self.tag[behind];
-            tag == FLUID || tag == GHOST
-        };
-        let near: (usize, f64, f64, f64) = if open {
-            (q * self.plane + behind, 2.0 * frac, 1.0 - 2.0 * frac, 1.0)
+        let tag = self.tag[behind];
+        let open = tag == FLUID || tag == GHOST;
+        let near = if open {
+            q * self.plane + behind
         } else {
-            (source, 1.0, 0.0, 1.0)
+            source
         };
-        let far = (
-            qb * self.plane + cell,
-            0.5 / frac,
-            (2.0 * frac - 1.0) / (2.0 * frac),
-            0.5 / frac,
-        );
-        if frac < 0.5 { near } else { far }
+        ([near, qb * self.plane + cell], open)
     }
 
     /// Ladd's moving-wall term of a link along c_q into a wall moving at `u` (lattice
@@ -572,8 +574,8 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
     /// returning population moving along c_qbar = -c_q.
     #[inline(always)]
     pub(crate) fn wall_term(q: usize, u: [f64; 3], scale: f64) -> f64 {
-        let cu: f64 = (0..3).map(|a| -(L::C[q][a] as f64) * u[a]).sum();
-        6.0 * L::W[q] * cu * scale
+        let c = L::C[q];
+        wall_term([c[0] as f64, c[1] as f64, c[2] as f64], L::W[q], u, scale)
     }
 
     /// The padded cell one step along c_q from padded cell `p`.
@@ -848,6 +850,37 @@ fn stream_by_default(bytes: usize) -> bool {
 enum Pick {
     Node(usize),
     Wall(usize, usize),
+}
+
+/// Smallest wall fraction of an interpolated bounce-back link (a wall at the fluid cell's
+/// centre would divide by zero).
+pub(crate) const BOUZIDI_MIN: f64 = 1e-6;
+
+/// The weights of Bouzidi, Firdaouss & Lallemand's (2001) linear interpolated bounce-back
+/// for a wall at `frac` of the link (clamped to [1e-6, 1]): (w1 on f*_q(x), w2 on the second
+/// population, the factor of the moving-wall term), with `open` whether x - c_q is fluid
+/// (see [`Lbm::set_obstacle_wall_distance`]). Both cases are computed, then one is chosen:
+/// whether a wall lies nearer than half way follows no pattern from one link to the next
+/// (the links of moving spheres are made afresh every step), so a branch on it would often
+/// be mispredicted; and the block pass of moving links runs this as vector code.
+#[inline(always)]
+pub(crate) fn bouzidi_weights(frac: f64, open: bool) -> (f64, f64, f64) {
+    let frac = frac.clamp(BOUZIDI_MIN, 1.0);
+    let near = if open {
+        (2.0 * frac, 1.0 - 2.0 * frac, 1.0)
+    } else {
+        (1.0, 0.0, 1.0)
+    };
+    let far = (0.5 / frac, (2.0 * frac - 1.0) / (2.0 * frac), 0.5 / frac);
+    if frac < 0.5 { near } else { far }
+}
+
+/// Ladd's moving-wall term 6 w_q (c_qbar . u) scale of a link along `c` (= c_q, weight `w`)
+/// into a wall moving at `u`, lattice units.
+#[inline(always)]
+pub(crate) fn wall_term(c: [f64; 3], w: f64, u: [f64; 3], scale: f64) -> f64 {
+    let cu = -(c[0] * u[0]) - c[1] * u[1] - c[2] * u[2];
+    6.0 * w * cu * scale
 }
 
 /// The second-order equilibrium w_q rho (1 + 3 c.u + 9/2 (c.u)^2 - 3/2 u^2).

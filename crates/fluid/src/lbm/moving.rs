@@ -19,6 +19,7 @@
 //! updated in place; the face links are kept.
 
 use super::boundary::Bounce;
+use super::kernel::Isa;
 use super::lattice::{Lattice, Real};
 use super::{FLUID, GHOST, Lbm, LbmBoundary, OBSTACLE, boundary, equilibrium};
 use granflow_core::{Error, Result};
@@ -51,42 +52,123 @@ pub struct PaddedLink {
     pub velocity: [f64; 3],
 }
 
+/// Links per block of [`Lbm::step_with_moving_links`].
+pub const LINK_BLOCK: usize = 64;
+
+/// A block of moving links, one array per quantity, so that the arithmetic of a whole block
+/// runs as vector code: the caller fills the links ([`MovingLinks::fill`]), the pass adds
+/// what they exchanged (`out`, `back`).
+#[derive(Debug, Clone)]
+pub struct LinkBlock {
+    /// links in use, from the first entry on (set by the pass before the caller fills them)
+    pub len: usize,
+    /// padded index of each link's fluid cell ([`Lbm::cell`])
+    pub cell: [usize; LINK_BLOCK],
+    /// the velocity index pointing from the fluid cell into the obstacle
+    pub q: [u8; LINK_BLOCK],
+    /// where along the link the surface lies, as a fraction (0, 1] of c_q
+    pub fraction: [f64; LINK_BLOCK],
+    /// the surface velocity there, lattice units, per component
+    pub velocity: [[f64; LINK_BLOCK]; 3],
+    /// the caller's own per-link point (e.g. where the link meets a particle, relative to
+    /// its centre, for the torque); the pass does not read it
+    pub lever: [[f64; LINK_BLOCK]; 3],
+    /// f*_q(x) leaving the fluid cell in this sweep, lattice units (set by the pass)
+    pub out: [f64; LINK_BLOCK],
+    /// f_qbar(x, t + 1) returning to it, lattice units (set by the pass)
+    pub back: [f64; LINK_BLOCK],
+}
+
+impl Default for LinkBlock {
+    fn default() -> Self {
+        LinkBlock {
+            len: 0,
+            cell: [0; LINK_BLOCK],
+            q: [0; LINK_BLOCK],
+            fraction: [0.0; LINK_BLOCK],
+            velocity: [[0.0; LINK_BLOCK]; 3],
+            lever: [[0.0; LINK_BLOCK]; 3],
+            out: [0.0; LINK_BLOCK],
+            back: [0.0; LINK_BLOCK],
+        }
+    }
+}
+
 /// Obstacle links that the caller supplies afresh at every step, bounced back and exchanged
 /// in one pass ([`Lbm::step_with_moving_links`]): the surfaces of moving particles, whose
 /// crossing points and surface velocities change every step. The links come in groups (one
-/// per particle), each summed into one `Sum` (its force and torque).
+/// per particle), each summed into one `Sum` (its force and torque), block by block.
 pub trait MovingLinks: Sync {
     /// what the exchange of one group adds up to
     type Sum: Send + Default;
-    /// what a link hands from [`MovingLinks::link`] to [`MovingLinks::exchange`]
-    type Lever: Copy;
     fn groups(&self) -> usize;
     fn group_len(&self, g: usize) -> usize;
-    /// The k-th link of group g, at this step. No link may appear twice.
-    fn link(&self, g: usize, k: usize) -> (PaddedLink, Self::Lever);
-    /// Adds what one link exchanged in this sweep: f*_q(x) leaving the fluid cell (`out`)
-    /// and the f_qbar(x, t + 1) returning (`back`), lattice units.
-    fn exchange(
-        &self,
-        link: &PaddedLink,
-        lever: &Self::Lever,
-        out: f64,
-        back: f64,
-        sum: &mut Self::Sum,
-    );
+    /// Fills the first `block.len` entries of `block` (cell, q, fraction, velocity, and the
+    /// caller's lever) with links `first..first + block.len` of group g, at this step. No
+    /// link may appear twice.
+    fn fill(&self, g: usize, first: usize, block: &mut LinkBlock);
+    /// Adds what the links of `block` exchanged in this sweep (its `out` and `back`), in
+    /// their order.
+    fn exchange(&self, block: &LinkBlock, sum: &mut Self::Sum);
 }
 
-/// A hint to bring the cache line of `p` in (no effect on the result; a no-op where the
-/// target has no prefetch instruction).
+/// The lattice's part of a block of moving links: population indices, the direction's
+/// constants, and the bounce-back weights.
+struct BlockBounce {
+    source: [usize; LINK_BLOCK],
+    target: [usize; LINK_BLOCK],
+    second: [usize; LINK_BLOCK],
+    open: [bool; LINK_BLOCK],
+    c: [[f64; LINK_BLOCK]; 3],
+    w: [f64; LINK_BLOCK],
+    w1: [f64; LINK_BLOCK],
+    w2: [f64; LINK_BLOCK],
+    add: [f64; LINK_BLOCK],
+}
+
+impl Default for BlockBounce {
+    fn default() -> Self {
+        BlockBounce {
+            source: [0; LINK_BLOCK],
+            target: [0; LINK_BLOCK],
+            second: [0; LINK_BLOCK],
+            open: [false; LINK_BLOCK],
+            c: [[0.0; LINK_BLOCK]; 3],
+            w: [0.0; LINK_BLOCK],
+            w1: [0.0; LINK_BLOCK],
+            w2: [0.0; LINK_BLOCK],
+            add: [0.0; LINK_BLOCK],
+        }
+    }
+}
+
+/// The weights and wall terms of a whole block (every entry: the ones past the block's
+/// length hold finite leftovers that nothing reads), the arithmetic of
+/// [`Lbm::padded_bounce`] one link per lane.
 #[inline(always)]
-fn prefetch<T>(p: *const T) {
-    #[cfg(target_arch = "x86_64")]
-    // SAFETY: a prefetch never faults, whatever the address
-    unsafe {
-        std::arch::x86_64::_mm_prefetch(p as *const i8, std::arch::x86_64::_MM_HINT_T0)
-    };
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = p;
+fn block_weights(links: &LinkBlock, b: &mut BlockBounce) {
+    for k in 0..LINK_BLOCK {
+        let (w1, w2, scale) = super::bouzidi_weights(links.fraction[k], b.open[k]);
+        let c = [b.c[0][k], b.c[1][k], b.c[2][k]];
+        let u = [
+            links.velocity[0][k],
+            links.velocity[1][k],
+            links.velocity[2][k],
+        ];
+        b.w1[k] = w1;
+        b.w2[k] = w2;
+        b.add[k] = super::wall_term(c, b.w[k], u, scale);
+    }
+}
+
+/// [`block_weights`] compiled for AVX2 (the same operations per lane, the same bits).
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn block_weights_avx2(links: &LinkBlock, b: &mut BlockBounce) {
+    block_weights(links, b)
 }
 
 /// One cell that changes kind.
@@ -293,14 +375,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
     #[inline(always)]
     fn padded_bounce(&self, l: &PaddedLink) -> Result<Bounce<T>> {
         let (cell, q) = (l.cell, l.q);
-        // a fluid tag lies only on interior cells, whose neighbours are all in the lattice
-        if q == 0 || q >= L::Q || self.tag.get(cell) != Some(&FLUID) {
-            return Err(self.link_error(l));
-        }
-        let solid = self.neighbour(cell, q);
-        if self.tag[solid] != OBSTACLE {
-            return Err(self.link_error(l));
-        }
+        let solid = self.check_link(cell, q).ok_or_else(|| self.link_error(l))?;
         let (second, w1, w2, scale) = self.interpolated_bounce(cell, q, l.fraction);
         Ok(Bounce {
             target: L::opposite(q) * self.plane + solid,
@@ -311,6 +386,51 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
             add: T::of(Self::wall_term(q, l.velocity, scale)),
             add_scale: scale,
         })
+    }
+
+    /// The obstacle cell a link from padded cell `cell` along c_q points into, if the link
+    /// joins a fluid cell to an obstacle.
+    #[inline(always)]
+    fn check_link(&self, cell: usize, q: usize) -> Option<usize> {
+        // a fluid tag lies only on interior cells, whose neighbours are all in the lattice
+        if q == 0 || q >= L::Q || self.tag.get(cell) != Some(&FLUID) {
+            return None;
+        }
+        let solid = self.neighbour(cell, q);
+        (self.tag[solid] == OBSTACLE).then_some(solid)
+    }
+
+    /// The lattice's part of a block of moving links: indices, directions, weights.
+    fn block_bounce(&self, links: &LinkBlock, b: &mut BlockBounce) -> Result<()> {
+        for k in 0..links.len {
+            let (cell, q) = (links.cell[k], links.q[k] as usize);
+            let Some(solid) = self.check_link(cell, q) else {
+                return Err(self.link_error(&PaddedLink {
+                    cell,
+                    q,
+                    fraction: links.fraction[k],
+                    velocity: [0.0; 3],
+                }));
+            };
+            let (second, open) = self.bounce_seconds(cell, q);
+            let far = links.fraction[k].clamp(super::BOUZIDI_MIN, 1.0) >= 0.5;
+            b.source[k] = q * self.plane + cell;
+            b.target[k] = L::opposite(q) * self.plane + solid;
+            b.second[k] = second[far as usize];
+            b.open[k] = open;
+            for a in 0..3 {
+                b.c[a][k] = L::C[q][a] as f64;
+            }
+            b.w[k] = L::W[q];
+        }
+        #[cfg(target_arch = "x86_64")]
+        if self.isa != Isa::Baseline {
+            // SAFETY: the ISA was checked against the CPU when chosen
+            unsafe { block_weights_avx2(links, b) };
+            return Ok(());
+        }
+        block_weights(links, b);
+        Ok(())
     }
 
     #[cold]
@@ -344,40 +464,33 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         let group = |g: usize| -> Result<M::Sum> {
             let f = &f;
             let mut sum = M::Sum::default();
-            // in blocks: first every link's entry (arithmetic only), then the populations
-            // of the whole block (independent loads, many in flight at once), then the
-            // exchange; a link's arithmetic between its loads would leave one or two
-            // cache misses in flight at a time
-            const BLOCK: usize = 64;
+            // in blocks: the caller's and the lattice's arithmetic for the whole block as
+            // vector code, then the populations of the block (independent loads, many in
+            // flight at once), then the exchange. (Prefetching each block's populations
+            // while the block before it was loaded was measured to make no difference.)
+            let mut block = Box::<LinkBlock>::default();
+            let mut bounce = Box::<BlockBounce>::default();
             let len = links.group_len(g);
-            let mut block: Vec<(PaddedLink, M::Lever, Bounce<T>)> = Vec::with_capacity(BLOCK);
-            let mut exchanged = [(0.0f64, 0.0f64); BLOCK];
-            for first in (0..len).step_by(BLOCK) {
-                block.clear();
-                for k in first..len.min(first + BLOCK) {
-                    let (l, lever) = links.link(g, k);
-                    let b = this.padded_bounce(&l)?;
-                    // ask for the block's populations while the rest of it is computed
-                    prefetch(f.0.wrapping_add(b.source));
-                    prefetch(f.0.wrapping_add(b.second));
-                    prefetch(f.0.wrapping_add(b.target));
-                    block.push((l, lever, b));
-                }
-                for ((_, _, b), e) in block.iter().zip(exchanged.iter_mut()) {
+            for first in (0..len).step_by(LINK_BLOCK) {
+                block.len = (len - first).min(LINK_BLOCK);
+                links.fill(g, first, &mut block);
+                this.block_bounce(&block, &mut bounce)?;
+                for k in 0..block.len {
                     // SAFETY: a valid link's indices lie in the population buffer; its
                     // source and second are fluid or periodic ghost populations, which no
                     // link writes, and its target an obstacle population, written only by
                     // links (shared stores, so that even a link given twice does not race)
                     unsafe {
-                        let out = *f.0.add(b.source);
-                        let back = b.w1 * out + b.w2 * *f.0.add(b.second) + b.add;
-                        T::store_shared(f.0.add(b.target), back);
-                        *e = (out.f64(), back.f64());
+                        let out = *f.0.add(bounce.source[k]);
+                        let back = T::of(bounce.w1[k]) * out
+                            + T::of(bounce.w2[k]) * *f.0.add(bounce.second[k])
+                            + T::of(bounce.add[k]);
+                        T::store_shared(f.0.add(bounce.target[k]), back);
+                        block.out[k] = out.f64();
+                        block.back[k] = back.f64();
                     }
                 }
-                for ((l, lever, _), &(out, back)) in block.iter().zip(&exchanged) {
-                    links.exchange(l, lever, out, back, &mut sum);
-                }
+                links.exchange(&block, &mut sum);
             }
             Ok(sum)
         };
@@ -454,18 +567,26 @@ mod tests {
 
     impl MovingLinks for Given {
         type Sum = f64;
-        type Lever = ();
         fn groups(&self) -> usize {
             1
         }
         fn group_len(&self, _: usize) -> usize {
             self.0.len()
         }
-        fn link(&self, _: usize, k: usize) -> (PaddedLink, ()) {
-            (self.0[k], ())
+        fn fill(&self, _: usize, first: usize, block: &mut LinkBlock) {
+            for (k, l) in self.0[first..first + block.len].iter().enumerate() {
+                block.cell[k] = l.cell;
+                block.q[k] = l.q as u8;
+                block.fraction[k] = l.fraction;
+                for a in 0..3 {
+                    block.velocity[a][k] = l.velocity[a];
+                }
+            }
         }
-        fn exchange(&self, _: &PaddedLink, _: &(), out: f64, back: f64, sum: &mut f64) {
-            *sum += out + back;
+        fn exchange(&self, block: &LinkBlock, sum: &mut f64) {
+            for k in 0..block.len {
+                *sum += block.out[k] + block.back[k];
+            }
         }
     }
 
