@@ -231,6 +231,35 @@ struct LinkRecord {
     q: u8,
 }
 
+impl LinkRecord {
+    /// The order a sphere's links are kept in: by the lattice index of the fluid cell, then
+    /// by direction (the lattice handles them slab by slab, [`MovingLinks`]).
+    #[inline(always)]
+    fn order(&self) -> u64 {
+        ((self.padded as u64) << 8) | self.q as u64
+    }
+}
+
+/// Merges the links `new` (any order) into `list` (in [`LinkRecord::order`]).
+fn merge_sorted(list: &mut Vec<LinkRecord>, mut new: Vec<LinkRecord>) {
+    if new.is_empty() {
+        return;
+    }
+    new.sort_unstable_by_key(LinkRecord::order);
+    let old = std::mem::take(list);
+    list.reserve(old.len() + new.len());
+    let (mut a, mut b) = (old.into_iter().peekable(), new.into_iter().peekable());
+    loop {
+        let take_new = match (a.peek(), b.peek()) {
+            (Some(x), Some(y)) => y.order() < x.order(),
+            (Some(_), None) => false,
+            (None, Some(_)) => true,
+            (None, None) => break,
+        };
+        list.extend(if take_new { b.next() } else { a.next() });
+    }
+}
+
 /// A sphere's state as its links see it.
 struct LinkFrame {
     /// anchor less centre (nearest image)
@@ -356,6 +385,10 @@ impl MovingLinks for SphereLinks<'_> {
         self.records[g].len()
     }
 
+    fn cell(&self, g: usize, k: usize) -> usize {
+        self.records[g][k].padded as usize
+    }
+
     #[inline(always)]
     fn fill(&self, g: usize, first: usize, block: &mut LinkBlock) {
         let (records, frame) = (&self.records[g][first..first + block.len], &self.frames[g]);
@@ -395,6 +428,13 @@ impl MovingLinks for SphereLinks<'_> {
                 sum.0[a] += f[a];
                 sum.1[a] += t[a];
             }
+        }
+    }
+
+    fn merge(&self, sum: &mut Self::Sum, part: Self::Sum) {
+        for a in 0..3 {
+            sum.0[a] += part.0[a];
+            sum.1[a] += part.1[a];
         }
     }
 }
@@ -823,12 +863,13 @@ impl MovingSpheres {
             .for_each(|(p, (list, new))| {
                 if rescan[p] {
                     *list = this.scan_links(p);
+                    list.sort_unstable_by_key(LinkRecord::order);
                 } else {
                     let owner = &this.owner;
                     list.retain(|r| {
                         owner[r.fluid as usize] == NONE && owner[r.solid as usize] == p as u32
                     });
-                    list.extend(new);
+                    merge_sorted(list, new);
                 }
             });
         self.records = records;

@@ -64,6 +64,44 @@ pub struct Dst<T>(pub *mut T);
 unsafe impl<T> Send for Dst<T> {}
 unsafe impl<T> Sync for Dst<T> {}
 
+/// The source lattice of a sweep, read through a raw pointer: each read makes a short
+/// slice of the values it pulls, so that the lattice is never behind a reference that
+/// spans it while other tasks write obstacle populations of their own slabs into it
+/// ([`crate::lbm::Lbm::step_with_moving_links`]).
+#[derive(Clone, Copy)]
+pub struct Src<T> {
+    ptr: *const T,
+    len: usize,
+}
+unsafe impl<T> Send for Src<T> {}
+unsafe impl<T> Sync for Src<T> {}
+
+impl<T> Src<T> {
+    /// The lattice at `ptr`, `len` values.
+    pub fn new(ptr: *const T, len: usize) -> Self {
+        Src { ptr, len }
+    }
+
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// The `n` values from index `s` on.
+    ///
+    /// # Safety
+    /// `s + n <= len`, and no other thread writes them while the slice lives.
+    #[inline(always)]
+    pub unsafe fn values(&self, s: usize, n: usize) -> &[T] {
+        debug_assert!(s + n <= self.len);
+        // SAFETY: in bounds and not written meanwhile (caller)
+        unsafe { std::slice::from_raw_parts(self.ptr.add(s), n) }
+    }
+}
+
 /// Largest velocity count of the supported sets (D3Q27).
 const QMAX: usize = 27;
 
@@ -77,7 +115,7 @@ const QMAX: usize = 27;
 pub unsafe fn sweep_runs<L: Lattice, T: Real, const W: usize, const NT: Store, const REG: bool>(
     stream: bool,
     runs: &[Run],
-    src: &[T],
+    src: Src<T>,
     dst: Dst<T>,
     plane: usize,
     offsets: &[usize; QMAX],
@@ -111,7 +149,7 @@ pub unsafe fn sweep_runs<L: Lattice, T: Real, const W: usize, const NT: Store, c
 unsafe fn sweep_operator<L: Lattice, T: Real, const W: usize, const NT: Store>(
     stream: bool,
     runs: &[Run],
-    src: &[T],
+    src: Src<T>,
     dst: Dst<T>,
     plane: usize,
     offsets: &[usize; QMAX],
@@ -173,7 +211,7 @@ macro_rules! unroll {
 #[inline(always)]
 unsafe fn chunk<L: Lattice, T: Real, const W: usize, const NT: Store, const REG: bool>(
     nt: bool,
-    src: &[T],
+    src: Src<T>,
     dst: Dst<T>,
     plane: usize,
     offsets: &[usize; QMAX],
@@ -187,7 +225,7 @@ unsafe fn chunk<L: Lattice, T: Real, const W: usize, const NT: Store, const REG:
         let s = cell + offsets[q] - plane;
         debug_assert!(s + W <= src.len());
         // SAFETY: interior cells pull from inside the padded lattice (caller's contract)
-        let v = unsafe { src.get_unchecked(s..s + W) };
+        let v = unsafe { src.values(s, W) };
         f[q].copy_from_slice(v);
     });
     // moments: density and momentum
@@ -460,7 +498,7 @@ pub fn pull_offsets<L: Lattice>(plane: usize, strides: [usize; 3]) -> [usize; QM
 pub unsafe fn sweep_avx512<L: Lattice, T: Real, const W: usize>(
     stream: bool,
     runs: &[Run],
-    src: &[T],
+    src: Src<T>,
     dst: Dst<T>,
     plane: usize,
     offsets: &[usize; QMAX],
@@ -483,7 +521,7 @@ pub unsafe fn sweep_avx512<L: Lattice, T: Real, const W: usize>(
 #[target_feature(enable = "avx2")]
 pub unsafe fn sweep_avx2<L: Lattice, T: Real, const W: usize>(
     runs: &[Run],
-    src: &[T],
+    src: Src<T>,
     dst: Dst<T>,
     plane: usize,
     offsets: &[usize; QMAX],
@@ -565,7 +603,7 @@ pub unsafe fn sweep<L: Lattice, T: Real>(
     isa: Isa,
     stream: bool,
     runs: &[Run],
-    src: &[T],
+    src: Src<T>,
     dst: Dst<T>,
     plane: usize,
     offsets: &[usize; QMAX],

@@ -134,6 +134,9 @@ pub struct Lbm<L: Lattice, T: Real> {
     row_first: Vec<usize>,
     /// what the sweep updates: the runs widened to whole chunks ([`Lbm::rebuild_sweep_runs`])
     sweep_runs: Vec<Run>,
+    /// per slab (padded index along the outermost axis, z in 3-D, y in 2-D), its first
+    /// sweep run (and the run count last)
+    slab_first: Vec<usize>,
     interior_fluid_cells: usize,
     pub(crate) links: boundary::Links<T>,
     offsets: [usize; 27],
@@ -225,6 +228,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
             runs: Vec::new(),
             row_first: Vec::new(),
             sweep_runs: Vec::new(),
+            slab_first: Vec::new(),
             interior_fluid_cells: 0,
             links: boundary::Links::default(),
             isa: Isa::detect(),
@@ -427,6 +431,16 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
             }
             row_end = row + n0;
         }
+        let slab = self.strides[self.settings.dim - 1];
+        let slabs = self.padded[self.settings.dim - 1];
+        self.slab_first.clear();
+        let mut r = 0;
+        for z in 0..=slabs {
+            while r < self.sweep_runs.len() && self.sweep_runs[r].start / slab < z {
+                r += 1;
+            }
+            self.slab_first.push(r);
+        }
     }
 
     /// Sets every fluid cell to the equilibrium of `init([i, j, k]) = (density, velocity)`
@@ -464,7 +478,8 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
             regularized: s.collision == Collision::Regularized,
         };
         let dst = Dst(self.scratch.as_mut_ptr());
-        let (src, plane, offsets, isa) = (&self.f[..], self.plane, &self.offsets, self.isa);
+        let src = kernel::Src::new(self.f.as_ptr(), self.f.len());
+        let (plane, offsets, isa) = (self.plane, &self.offsets, self.isa);
         let per_task = (self.sweep_runs.len() / (8 * rayon::current_num_threads())).max(1);
         let stream = self.stream_stores;
         let sweep = |runs: &[Run]| {
@@ -478,6 +493,80 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         } else {
             self.sweep_runs.par_chunks(per_task).for_each(sweep);
         }
+        std::mem::swap(&mut self.f, &mut self.scratch);
+        self.steps += 1;
+    }
+
+    /// Padded index of the slab (the layer along the outermost axis: z in 3-D, y in 2-D)
+    /// that holds padded cell `cell`.
+    #[inline(always)]
+    pub(crate) fn slab_of(&self, cell: usize) -> usize {
+        cell / self.strides[self.settings.dim - 1]
+    }
+
+    /// The sweep slab by slab, calling `before(z)` right before the fluid cells of slab z
+    /// are updated (its results in slab order), in the same task (so that work `before` does on the populations around
+    /// slab z finds them in cache, or brings them in for the sweep). `before` must write
+    /// only populations that nothing but slab z's update reads. The first error (in slab
+    /// order) is returned.
+    ///
+    /// The caller swaps the lattices and counts the step ([`Lbm::finish_sweep`]) once this
+    /// returns without error.
+    pub(crate) fn sweep_slabs<R, F>(&self, dst: Dst<T>, before: F) -> Result<Vec<R>>
+    where
+        R: Send,
+        F: Fn(usize) -> Result<R> + Sync,
+    {
+        let s = &self.settings;
+        let tau_m = s.collision.tau_minus(s.tau);
+        let (wp, wm) = (1.0 / s.tau, 1.0 / tau_m);
+        let k = Coefficients {
+            omega_plus: T::of(wp),
+            omega_minus: T::of(wm),
+            force: std::array::from_fn(|a| T::of(s.force[a])),
+            half_force: std::array::from_fn(|a| T::of(0.5 * s.force[a])),
+            source_plus: T::of(1.0 - 0.5 * wp),
+            source_minus: T::of(1.0 - 0.5 * wm),
+            regularized: s.collision == Collision::Regularized,
+        };
+        let src = kernel::Src::new(self.f.as_ptr(), self.f.len());
+        let (plane, offsets, isa) = (self.plane, &self.offsets, self.isa);
+        let stream = self.stream_stores;
+        let (runs, first) = (&self.sweep_runs, &self.slab_first);
+        let slabs = first.len() - 1;
+        let task = |zs: std::ops::Range<usize>| -> Result<Vec<R>> {
+            let mut out = Vec::with_capacity(zs.len());
+            for z in zs {
+                out.push(before(z)?);
+                let runs = &runs[first[z]..first[z + 1]];
+                // SAFETY: the runs are disjoint sets of interior cells, each written by one
+                // task; interior cells pull only from inside the padded lattice.
+                unsafe { kernel::sweep::<L, T>(isa, stream, runs, src, dst, plane, offsets, &k) }
+            }
+            Ok(out)
+        };
+        if self.interior_fluid_cells < 1 << 15 {
+            return task(0..slabs);
+        }
+        let per_task = (slabs / (8 * rayon::current_num_threads())).max(1);
+        let tasks: Vec<Result<Vec<R>>> = (0..slabs.div_ceil(per_task))
+            .into_par_iter()
+            .map(|t| task(t * per_task..((t + 1) * per_task).min(slabs)))
+            .collect();
+        let mut out = Vec::with_capacity(slabs);
+        for t in tasks {
+            out.extend(t?);
+        }
+        Ok(out)
+    }
+
+    /// The destination of the next sweep, for [`Lbm::sweep_slabs`].
+    pub(crate) fn sweep_destination(&mut self) -> Dst<T> {
+        Dst(self.scratch.as_mut_ptr())
+    }
+
+    /// Swaps the lattices after [`Lbm::sweep_slabs`] and counts the step.
+    pub(crate) fn finish_sweep(&mut self) {
         std::mem::swap(&mut self.f, &mut self.scratch);
         self.steps += 1;
     }

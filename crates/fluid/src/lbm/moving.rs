@@ -97,12 +97,16 @@ impl Default for LinkBlock {
 /// Obstacle links that the caller supplies afresh at every step, bounced back and exchanged
 /// in one pass ([`Lbm::step_with_moving_links`]): the surfaces of moving particles, whose
 /// crossing points and surface velocities change every step. The links come in groups (one
-/// per particle), each summed into one `Sum` (its force and torque), block by block.
+/// per particle), each summed into one `Sum` (its force and torque): in the group's order
+/// within each slab, then the slabs' parts in slab order.
 pub trait MovingLinks: Sync {
     /// what the exchange of one group adds up to
     type Sum: Send + Default;
     fn groups(&self) -> usize;
     fn group_len(&self, g: usize) -> usize;
+    /// The padded index of link k's fluid cell in group g. Within a group the links must
+    /// come slab by slab (non-decreasing [`Lbm::slab_of`] of this cell; ascending cells do).
+    fn cell(&self, g: usize, k: usize) -> usize;
     /// Fills the first `block.len` entries of `block` (cell, q, fraction, velocity, and the
     /// caller's lever) with links `first..first + block.len` of group g, at this step. No
     /// link may appear twice.
@@ -110,6 +114,8 @@ pub trait MovingLinks: Sync {
     /// Adds what the links of `block` exchanged in this sweep (its `out` and `back`), in
     /// their order.
     fn exchange(&self, block: &LinkBlock, sum: &mut Self::Sum);
+    /// Adds the sum of a later part of a group to the sum of the parts before it.
+    fn merge(&self, sum: &mut Self::Sum, part: Self::Sum);
 }
 
 /// The lattice's part of a block of moving links: population indices, the direction's
@@ -447,61 +453,114 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         )
     }
 
-    /// One time step with moving obstacle links: the boundary fill, then every link of
-    /// `links` bounced back (Bouzidi's interpolation with Ladd's moving-wall term, as
-    /// [`Lbm::set_obstacle_links`] builds them) and exchanged in one pass, groups in
-    /// parallel, then the stream-collide sweep. Returns each group's sum.
+    /// One time step with moving obstacle links: the boundary fill, then the stream-collide
+    /// sweep slab by slab, each slab's links bounced back (Bouzidi's interpolation with
+    /// Ladd's moving-wall term, as [`Lbm::set_obstacle_links`] builds them) right before the
+    /// slab's cells are updated, groups summed afterwards. Returns each group's sum.
     ///
-    /// An invalid link (not from a fluid cell into an obstacle cell) stops the step before
-    /// the sweep with an error that names it.
+    /// Done in the slab's own task, a link's three populations lie around the cells the
+    /// sweep reads there anyway, so that they come from the cache or are the sweep's own
+    /// next loads; a separate pass over all links before the sweep found them in memory
+    /// (the lattice is larger than the cache), one cache miss after another.
+    ///
+    /// An invalid link (not from a fluid cell into an obstacle cell, or out of slab order)
+    /// stops the step with an error that names it; the lattices are then not swapped.
     pub fn step_with_moving_links<M: MovingLinks>(&mut self, links: &M) -> Result<Vec<M::Sum>> {
         let t0 = std::time::Instant::now();
         boundary::fill(self);
         let groups = links.groups();
         let total: usize = (0..groups).map(|g| links.group_len(g)).sum();
-        let f = super::kernel::Dst(self.f.as_mut_ptr());
-        let this = &*self;
-        let group = |g: usize| -> Result<M::Sum> {
-            let f = &f;
-            let mut sum = M::Sum::default();
-            // in blocks: the caller's and the lattice's arithmetic for the whole block as
-            // vector code, then the populations of the block (independent loads, many in
-            // flight at once), then the exchange. (Prefetching each block's populations
-            // while the block before it was loaded was measured to make no difference.)
-            let mut block = Box::<LinkBlock>::default();
-            let mut bounce = Box::<BlockBounce>::default();
-            let len = links.group_len(g);
-            for first in (0..len).step_by(LINK_BLOCK) {
-                block.len = (len - first).min(LINK_BLOCK);
-                links.fill(g, first, &mut block);
-                this.block_bounce(&block, &mut bounce)?;
-                for k in 0..block.len {
-                    // SAFETY: a valid link's indices lie in the population buffer; its
-                    // source and second are fluid or periodic ghost populations, which no
-                    // link writes, and its target an obstacle population, written only by
-                    // links (shared stores, so that even a link given twice does not race)
-                    unsafe {
-                        let out = *f.0.add(bounce.source[k]);
-                        let back = T::of(bounce.w1[k]) * out
-                            + T::of(bounce.w2[k]) * *f.0.add(bounce.second[k])
-                            + T::of(bounce.add[k]);
-                        T::store_shared(f.0.add(bounce.target[k]), back);
-                        block.out[k] = out.f64();
-                        block.back[k] = back.f64();
-                    }
+        // each group's links cut into runs of one slab: (group, first, end) per slab (one
+        // division per run: the slab's end bounds the walk)
+        let slabs = self.slab_first.len() - 1;
+        let stride = self.strides[self.settings.dim - 1];
+        let cut = |g: usize| -> Result<Vec<(usize, usize, usize)>> {
+            let mut parts: Vec<(usize, usize, usize)> = Vec::new();
+            let (len, mut start) = (links.group_len(g), 0);
+            while start < len {
+                let z = self.slab_of(links.cell(g, start));
+                if z >= slabs || parts.last().is_some_and(|&(pz, _, _)| pz >= z) {
+                    return Err(Error::unstable(
+                        "moving obstacle links out of slab order",
+                        format!(
+                            "group {g}, link {start}: padded cell {}",
+                            links.cell(g, start)
+                        ),
+                    ));
                 }
-                links.exchange(&block, &mut sum);
+                let cells = z * stride..(z + 1) * stride;
+                let mut k = start + 1;
+                while k < len && cells.contains(&links.cell(g, k)) {
+                    k += 1;
+                }
+                parts.push((z, start, k));
+                start = k;
             }
-            Ok(sum)
+            Ok(parts)
         };
-        let sums: Result<Vec<M::Sum>> = if total < 4096 {
-            (0..groups).map(group).collect()
+        let parts: Vec<Vec<(usize, usize, usize)>> = if total < 4096 {
+            (0..groups).map(cut).collect::<Result<_>>()?
         } else {
-            (0..groups).into_par_iter().map(group).collect()
+            (0..groups)
+                .into_par_iter()
+                .map(cut)
+                .collect::<Result<_>>()?
         };
-        let sums = sums?;
-        self.seconds_moving_links += t0.elapsed().as_secs_f64();
-        self.sweep();
+        let mut per_slab: Vec<Vec<(usize, usize, usize)>> = vec![Vec::new(); slabs];
+        for (g, list) in parts.iter().enumerate() {
+            for &(z, first, end) in list {
+                per_slab[z].push((g, first, end));
+            }
+        }
+        let f = super::kernel::Dst(self.f.as_mut_ptr());
+        let dst = self.sweep_destination();
+        let seconds = t0.elapsed().as_secs_f64();
+        let this = &*self;
+        // per slab: each of its runs of links bounced back and summed
+        let slab_links = |z: usize| -> Result<Vec<(usize, M::Sum)>> {
+            let f = &f;
+            let mut block = LinkBlock::default();
+            let mut bounce = BlockBounce::default();
+            let mut sums = Vec::with_capacity(per_slab[z].len());
+            for &(g, start, end) in &per_slab[z] {
+                let mut sum = M::Sum::default();
+                for first in (start..end).step_by(LINK_BLOCK) {
+                    block.len = (end - first).min(LINK_BLOCK);
+                    links.fill(g, first, &mut block);
+                    this.block_bounce(&block, &mut bounce)?;
+                    for k in 0..block.len {
+                        // SAFETY: a valid link's indices lie in the population buffer; its
+                        // source and second are fluid or periodic ghost populations, which
+                        // no link writes, and its target an obstacle population, which only
+                        // its own fluid cell (in this slab) reads in this sweep, written
+                        // only by links (shared stores, so that even a link given twice
+                        // does not race)
+                        unsafe {
+                            let out = *f.0.add(bounce.source[k]);
+                            let back = T::of(bounce.w1[k]) * out
+                                + T::of(bounce.w2[k]) * *f.0.add(bounce.second[k])
+                                + T::of(bounce.add[k]);
+                            T::store_shared(f.0.add(bounce.target[k]), back);
+                            block.out[k] = out.f64();
+                            block.back[k] = back.f64();
+                        }
+                    }
+                    links.exchange(&block, &mut sum);
+                }
+                sums.push((g, sum));
+            }
+            Ok(sums)
+        };
+        // the hook writes obstacle populations, each read only by the update of its link's
+        // fluid cell, which lies in slab z
+        let per_slab_sums = this.sweep_slabs(dst, slab_links)?;
+        self.finish_sweep();
+        let t1 = std::time::Instant::now();
+        let mut sums: Vec<M::Sum> = (0..groups).map(|_| M::Sum::default()).collect();
+        for (g, part) in per_slab_sums.into_iter().flatten() {
+            links.merge(&mut sums[g], part);
+        }
+        self.seconds_moving_links += seconds + t1.elapsed().as_secs_f64();
         Ok(sums)
     }
 
@@ -573,6 +632,9 @@ mod tests {
         fn group_len(&self, _: usize) -> usize {
             self.0.len()
         }
+        fn cell(&self, _: usize, k: usize) -> usize {
+            self.0[k].cell
+        }
         fn fill(&self, _: usize, first: usize, block: &mut LinkBlock) {
             for (k, l) in self.0[first..first + block.len].iter().enumerate() {
                 block.cell[k] = l.cell;
@@ -587,6 +649,9 @@ mod tests {
             for k in 0..block.len {
                 *sum += block.out[k] + block.back[k];
             }
+        }
+        fn merge(&self, sum: &mut f64, part: f64) {
+            *sum += part;
         }
     }
 
@@ -644,8 +709,10 @@ mod tests {
         );
         let mut stored = setup();
         stored.move_obstacles(&changes, &links).unwrap();
-        let mut expected = 0.0;
-        stored.obstacle_exchange(&mut |_, _, m| expected += m);
+        // the pass sums each slab's links in order, then the slabs in order
+        let mut per_slab = [0.0f64; 8];
+        stored.obstacle_exchange(&mut |x, _, m| per_slab[x[2]] += m);
+        let expected = per_slab.iter().fold(0.0, |s, &p| s + p);
         stored.step();
         let mut given = setup();
         given.move_obstacle_cells(&changes).unwrap();
@@ -681,6 +748,16 @@ mod tests {
             err.contains("[3, 3, 3]") || err.contains("padded cell"),
             "{err}"
         );
+        // links that do not come slab by slab are refused (the pass handles each slab's
+        // links right before the slab's sweep), and the step is not taken
+        let steps = given.steps;
+        let reversed = Given(padded.0.iter().rev().copied().collect());
+        let err = given
+            .step_with_moving_links(&reversed)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("slab order"), "{err}");
+        assert_eq!(given.steps, steps);
     }
 
     #[test]
