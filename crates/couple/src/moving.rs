@@ -240,23 +240,24 @@ impl LinkRecord {
     }
 }
 
-/// Merges the links `new` (any order) into `list` (in [`LinkRecord::order`]).
+/// Merges the links `new` (any order) into `list` (in [`LinkRecord::order`]), from the
+/// back: the links before the first new one stay where they are.
 fn merge_sorted(list: &mut Vec<LinkRecord>, mut new: Vec<LinkRecord>) {
-    if new.is_empty() {
+    let Some(&first) = new.first() else {
         return;
-    }
+    };
     new.sort_unstable_by_key(LinkRecord::order);
-    let old = std::mem::take(list);
-    list.reserve(old.len() + new.len());
-    let (mut a, mut b) = (old.into_iter().peekable(), new.into_iter().peekable());
-    loop {
-        let take_new = match (a.peek(), b.peek()) {
-            (Some(x), Some(y)) => y.order() < x.order(),
-            (Some(_), None) => false,
-            (None, Some(_)) => true,
-            (None, None) => break,
-        };
-        list.extend(if take_new { b.next() } else { a.next() });
+    let (mut i, mut j) = (list.len(), new.len());
+    list.resize(i + j, first);
+    while j > 0 {
+        let k = i + j - 1;
+        if i > 0 && list[i - 1].order() > new[j - 1].order() {
+            list[k] = list[i - 1];
+            i -= 1;
+        } else {
+            list[k] = new[j - 1];
+            j -= 1;
+        }
     }
 }
 
