@@ -81,6 +81,10 @@ pub struct Links<T> {
     /// the entries of `bounce` that end in an obstacle cell (the particles' links): always
     /// the last ones, in order
     pub obstacle: Vec<usize>,
+    /// per slab ([`Lbm::slab_of`]), the first entry of `bounce` whose obstacle link starts in
+    /// it or a later slab (and the end last): the obstacle links then go slab by slab inside
+    /// the sweep ([`Lbm::step`]); empty when there are none or they are not in slab order
+    pub obstacle_slabs: Vec<usize>,
 }
 
 /// The tag of a ghost cell outside the domain across the faces `outside` (axis, side):
@@ -114,6 +118,7 @@ impl<T: Real> Links<T> {
             bounce: Vec::new(),
             anti: Vec::new(),
             obstacle: Vec::new(),
+            obstacle_slabs: Vec::new(),
         };
         // the obstacle links go after the face links, so that moving obstacles can replace
         // them without touching the rest (each target is written by one link: the order of
@@ -198,10 +203,26 @@ impl<T: Real> Links<T> {
 
 /// Fills the ghost layer and the solid cells' populations that the next sweep reads.
 pub(crate) fn fill<L: Lattice, T: Real>(lbm: &mut Lbm<L, T>) {
+    fill_with(lbm, true)
+}
+
+/// [`fill`], with the obstacle links or without them (the caller then applies them slab by
+/// slab in the sweep, after this).
+pub(crate) fn fill_with<L: Lattice, T: Real>(lbm: &mut Lbm<L, T>, obstacles: bool) {
     periodic_copy(lbm);
     let links = std::mem::take(&mut lbm.links);
-    if links.bounce.len() < 1 << 14 {
-        for b in &links.bounce {
+    let end = if obstacles {
+        links.bounce.len()
+    } else {
+        links
+            .obstacle
+            .first()
+            .copied()
+            .unwrap_or(links.bounce.len())
+    };
+    let bounce = &links.bounce[..end];
+    if bounce.len() < 1 << 14 {
+        for b in bounce {
             lbm.f[b.target] = b.w1 * lbm.f[b.source] + b.w2 * lbm.f[b.second] + b.add;
         }
     } else {
@@ -210,7 +231,7 @@ pub(crate) fn fill<L: Lattice, T: Real>(lbm: &mut Lbm<L, T>) {
         // no link writes, so the order does not matter.
         use rayon::prelude::*;
         let f = super::kernel::Dst(lbm.f.as_mut_ptr());
-        links.bounce.par_chunks(4096).for_each(|chunk| {
+        bounce.par_chunks(4096).for_each(|chunk| {
             let f = &f;
             for b in chunk {
                 // SAFETY: see above; all indices lie inside the population buffer

@@ -329,6 +329,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         }
         self.rebuild_runs();
         self.links = boundary::Links::build::<L>(self);
+        self.index_obstacle_slabs();
     }
 
     /// The runs of fluid cells along x, from the tags.
@@ -457,10 +458,67 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         }
     }
 
-    /// One time step: boundary links, then the fused stream-collide sweep.
+    /// One time step: boundary links, then the fused stream-collide sweep. Obstacle links
+    /// in slab order (as built from a mask) are applied slab by slab inside the sweep, in
+    /// the slab's own task right before its cells are updated: their populations then lie
+    /// around the cells the sweep reads there anyway, where a separate pass over all links
+    /// before the sweep found most of them in memory (particle arrays: about one link per
+    /// fluid cell). The same arithmetic either way, the same bits.
     pub fn step(&mut self) {
-        boundary::fill(self);
-        self.sweep();
+        if self.links.obstacle_slabs.is_empty() {
+            boundary::fill(self);
+            self.sweep();
+            return;
+        }
+        boundary::fill_with(self, false);
+        let dst = self.sweep_destination();
+        let f = Dst(self.f.as_mut_ptr());
+        let this = &*self;
+        let (bounce, first) = (&this.links.bounce, &this.links.obstacle_slabs);
+        let links = |z: usize| -> Result<()> {
+            let f = &f;
+            for b in &bounce[first[z]..first[z + 1]] {
+                // SAFETY: all indices lie inside the population buffer; the target is an
+                // obstacle population that only the link's own fluid cell (in slab z) reads,
+                // written by this link alone; source and second are fluid or periodic
+                // ghost populations, which no link writes
+                unsafe {
+                    let v = b.w1 * *f.0.add(b.source) + b.w2 * *f.0.add(b.second) + b.add;
+                    *f.0.add(b.target) = v;
+                }
+            }
+            Ok(())
+        };
+        let done = this.sweep_slabs(dst, links);
+        debug_assert!(done.is_ok());
+        self.finish_sweep();
+    }
+
+    /// Indexes the obstacle links by slab for [`Lbm::step`] (none when they are not in
+    /// slab order: they are then applied before the sweep).
+    pub(crate) fn index_obstacle_slabs(&mut self) {
+        let slabs = self.slab_first.len().saturating_sub(1);
+        let links = &self.links;
+        let mut index = Vec::with_capacity(slabs + 1);
+        if let Some(&start) = links.obstacle.first() {
+            // z: the next slab whose first entry is not yet known
+            let mut z = 0;
+            for (l, b) in links.bounce.iter().enumerate().skip(start) {
+                let zl = self.slab_of(b.source % self.plane);
+                if zl + 1 < z || zl >= slabs {
+                    index.clear();
+                    break;
+                }
+                while z <= zl {
+                    index.push(l);
+                    z += 1;
+                }
+            }
+            if !index.is_empty() {
+                index.resize(slabs + 1, links.bounce.len());
+            }
+        }
+        self.links.obstacle_slabs = index;
     }
 
     /// The fused stream-collide sweep over the fluid cells, after the boundary fill.

@@ -355,6 +355,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         };
         all.obstacle = (first..all.bounce.len()).collect();
         self.links = all;
+        self.index_obstacle_slabs();
         result
     }
 
@@ -653,6 +654,43 @@ mod tests {
         fn merge(&self, sum: &mut f64, part: f64) {
             *sum += part;
         }
+    }
+
+    #[test]
+    fn obstacle_links_in_the_sweep_give_the_bits_of_a_pass_before_it() {
+        // a sheared fluid around two blocks of solid cells (one across the periodic faces),
+        // interpolated and moving-wall links: stepping with the links applied slab by slab
+        // in the sweep (the default for links in slab order) and with them applied before
+        // the sweep (the index cleared) gives the same populations, bit for bit
+        let run = |in_sweep: bool| {
+            let mut l = lattice(40);
+            l.set_obstacles(&|c| {
+                let block = |o: [usize; 3]| (0..3).all(|a| (o[a]..o[a] + 6).contains(&c[a]));
+                block([10, 12, 8]) || block([30, 34, 36]) || c[2] == 0 && c[0] < 4
+            });
+            l.set_equilibrium(&|c| {
+                (
+                    1.0 + 0.001 * c[0] as f64,
+                    [0.01 * c[2] as f64 / 40.0, 0.002, 0.0],
+                )
+            });
+            l.set_obstacle_wall_distance(&|x, q| {
+                0.2 + 0.6 * (((x[0] + 3 * x[1] + 7 * x[2] + q) % 5) as f64) / 4.0
+            });
+            l.set_obstacle_velocity(&|x, _| [0.001 * (x[0] % 3) as f64, -0.0005, 0.0002]);
+            assert!(
+                !l.links.obstacle_slabs.is_empty(),
+                "links from a mask come in slab order"
+            );
+            if !in_sweep {
+                l.links.obstacle_slabs.clear();
+            }
+            for _ in 0..20 {
+                l.step();
+            }
+            l.f.iter().map(|x| x.to_bits()).collect::<Vec<u64>>()
+        };
+        assert_eq!(run(true), run(false));
     }
 
     #[test]
