@@ -521,12 +521,12 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         self.links.obstacle_slabs = index;
     }
 
-    /// The fused stream-collide sweep over the fluid cells, after the boundary fill.
-    fn sweep(&mut self) {
+    /// The collision's coefficients for the sweep kernel.
+    fn coefficients(&self) -> Coefficients<T> {
         let s = &self.settings;
         let tau_m = s.collision.tau_minus(s.tau);
         let (wp, wm) = (1.0 / s.tau, 1.0 / tau_m);
-        let k = Coefficients {
+        Coefficients {
             omega_plus: T::of(wp),
             omega_minus: T::of(wm),
             force: std::array::from_fn(|a| T::of(s.force[a])),
@@ -534,7 +534,12 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
             source_plus: T::of(1.0 - 0.5 * wp),
             source_minus: T::of(1.0 - 0.5 * wm),
             regularized: s.collision == Collision::Regularized,
-        };
+        }
+    }
+
+    /// The fused stream-collide sweep over the fluid cells, after the boundary fill.
+    fn sweep(&mut self) {
+        let k = self.coefficients();
         let dst = Dst(self.scratch.as_mut_ptr());
         let src = kernel::Src::new(self.f.as_ptr(), self.f.len());
         let (plane, offsets, isa) = (self.plane, &self.offsets, self.isa);
@@ -575,18 +580,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         R: Send,
         F: Fn(usize) -> Result<R> + Sync,
     {
-        let s = &self.settings;
-        let tau_m = s.collision.tau_minus(s.tau);
-        let (wp, wm) = (1.0 / s.tau, 1.0 / tau_m);
-        let k = Coefficients {
-            omega_plus: T::of(wp),
-            omega_minus: T::of(wm),
-            force: std::array::from_fn(|a| T::of(s.force[a])),
-            half_force: std::array::from_fn(|a| T::of(0.5 * s.force[a])),
-            source_plus: T::of(1.0 - 0.5 * wp),
-            source_minus: T::of(1.0 - 0.5 * wm),
-            regularized: s.collision == Collision::Regularized,
-        };
+        let k = self.coefficients();
         let src = kernel::Src::new(self.f.as_ptr(), self.f.len());
         let (plane, offsets, isa) = (self.plane, &self.offsets, self.isa);
         let stream = self.stream_stores;
