@@ -1209,6 +1209,17 @@ mod tests {
     /// <I u, F> = <u, S F> over the markers and the faces (Peskin 2002: the interpolation and
     /// spreading operators are adjoint when they share the weights), and S conserves the total
     /// force and the torque (first-moment condition).
+    /// Three face fields of uniform random values in [-1, 1).
+    fn random_field(mac: &MacGrid, rng: &mut Xoshiro256PlusPlus) -> Vec<Vec<f64>> {
+        (0..3)
+            .map(|_| {
+                (0..mac.lay.len())
+                    .map(|_| rng.random_range(-1.0..1.0))
+                    .collect()
+            })
+            .collect()
+    }
+
     fn adjoint<K: DeltaKernel>(periodic: [bool; 3]) {
         let mac = grid(periodic);
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(7);
@@ -1324,13 +1335,7 @@ mod tests {
             let order = grid_order(&mac, &positions);
             let stencils =
                 MarkerStencils::new::<K>(&mac, &positions, &order, MarkerStencils::default());
-            let field: Vec<Vec<f64>> = (0..3)
-                .map(|_| {
-                    (0..mac.lay.len())
-                        .map(|_| rng.random_range(-1.0..1.0))
-                        .collect()
-                })
-                .collect();
+            let field = random_field(&mac, &mut rng);
             let fields = [&field[0][..], &field[1][..], &field[2][..]];
             let m = positions.len();
             let mut plain = vec![[0.0; 3]; m];
@@ -1492,13 +1497,7 @@ mod tests {
                 bodies.velocity[p] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
                 bodies.omega[p] = std::array::from_fn(|_| rng.random_range(-10.0..10.0));
             }
-            let field: Vec<Vec<f64>> = (0..3)
-                .map(|_| {
-                    (0..mac.lay.len())
-                        .map(|_| rng.random_range(-1.0..1.0))
-                        .collect()
-                })
-                .collect();
+            let field = random_field(&mac, &mut rng);
             let iterations = 3;
             let dt = 1e-3;
             // the reference: marker by marker, component by component, one thread

@@ -75,15 +75,14 @@ pub struct MovingSpheres {
     /// fluid cells created and destroyed so far
     pub created: u64,
     pub destroyed: u64,
-    /// wall seconds spent in geometry updates, and in the boundary pass of the sweeps (the
-    /// fill, and the bounce-back and momentum exchange of the spheres' links)
+    /// wall seconds spent in geometry updates, and in the steps outside their sweep (the
+    /// fill, the links cut into slabs, the sums merged: [`Lbm::seconds_moving_links`]; the
+    /// links' bounce-back and momentum exchange run inside the sweep)
     pub seconds_geometry: f64,
     pub seconds_exchange: f64,
     /// the geometry update's wall seconds by part: finding the cells that change, the
     /// links, the lattice's cells
     pub seconds_parts: [f64; 3],
-    /// the link arithmetic as AVX2 code (where the lattice's sweep uses AVX2 or wider)
-    avx2: bool,
 }
 
 /// The cells of one sphere's box, looked up per axis: for the unwrapped coordinate c in
@@ -371,7 +370,7 @@ fn direction(q: u8) -> [f64; 3] {
 struct SphereLinks<'a> {
     records: &'a [Vec<LinkRecord>],
     frames: &'a [LinkFrame],
-    /// the block arithmetic as AVX2 code
+    /// the block arithmetic as AVX2 code (where the lattice's sweep uses AVX2 or wider)
     avx2: bool,
 }
 
@@ -600,7 +599,6 @@ impl MovingSpheres {
             seconds_geometry: 0.0,
             seconds_exchange: 0.0,
             seconds_parts: [0.0; 3],
-            avx2: Isa::detect() != Isa::Baseline,
         };
         s.wrap_centres();
         s.placed = s.centre.clone();
@@ -643,11 +641,6 @@ impl MovingSpheres {
     pub fn update_geometry(&mut self) -> Result<()> {
         let t0 = std::time::Instant::now();
         let r = self.rebuild_geometry();
-        if std::env::var_os("SORTQ").is_some() {
-            self.records
-                .par_iter_mut()
-                .for_each(|l| l.sort_unstable_by_key(|r| (r.q, r.padded)));
-        }
         self.seconds_geometry += t0.elapsed().as_secs_f64();
         r
     }
@@ -1051,7 +1044,7 @@ impl MovingSpheres {
         let links = SphereLinks {
             records: &self.records,
             frames: &frames,
-            avx2: self.avx2,
+            avx2: self.lbm.instruction_set() != Isa::Baseline,
         };
         let before = self.lbm.seconds_moving_links;
         let sums = self.lbm.step_with_moving_links(&links)?;

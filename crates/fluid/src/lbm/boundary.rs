@@ -46,6 +46,20 @@ pub struct Bounce<T> {
 }
 
 impl<T: Real> Bounce<T> {
+    /// Writes the link's value, `f[target] = w1 f[source] + w2 f[second] + add`.
+    ///
+    /// # Safety
+    /// All three indices lie in the population buffer at `f`, and no other thread touches
+    /// the target or writes the source and second meanwhile.
+    #[inline(always)]
+    pub(crate) unsafe fn apply(&self, f: *mut T) {
+        // SAFETY: in bounds, not raced (caller)
+        unsafe {
+            *f.add(self.target) =
+                self.w1 * *f.add(self.source) + self.w2 * *f.add(self.second) + self.add;
+        }
+    }
+
     /// An entry that is overwritten before use.
     pub(crate) fn placeholder() -> Bounce<T> {
         Bounce {
@@ -222,8 +236,10 @@ pub(crate) fn fill_with<L: Lattice, T: Real>(lbm: &mut Lbm<L, T>, obstacles: boo
     };
     let bounce = &links.bounce[..end];
     if bounce.len() < 1 << 14 {
+        let f = lbm.f.as_mut_ptr();
         for b in bounce {
-            lbm.f[b.target] = b.w1 * lbm.f[b.source] + b.w2 * lbm.f[b.second] + b.add;
+            // SAFETY: the links' indices lie inside the population buffer; one thread
+            unsafe { b.apply(f) };
         }
     } else {
         // many links (particles): in parallel. Targets lie in solid or boundary cells, each
@@ -235,10 +251,7 @@ pub(crate) fn fill_with<L: Lattice, T: Real>(lbm: &mut Lbm<L, T>, obstacles: boo
             let f = &f;
             for b in chunk {
                 // SAFETY: see above; all indices lie inside the population buffer
-                unsafe {
-                    let v = b.w1 * *f.0.add(b.source) + b.w2 * *f.0.add(b.second) + b.add;
-                    *f.0.add(b.target) = v;
-                }
+                unsafe { b.apply(f.0) };
             }
         });
     }

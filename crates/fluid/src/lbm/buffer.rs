@@ -2,9 +2,9 @@
 //! line, so that the kernel's full-line stores are aligned. Arrays of at least
 //! [`HUGE_PAGE`] bytes start on a 2 MiB boundary and ask Linux for transparent huge pages
 //! (`madvise(MADV_HUGEPAGE)`, effective where THP is in "madvise" or "always" mode) before
-//! their pages are first touched: the obstacle links of moving particles read populations
-//! scattered over every plane of the lattice, and with 4 KiB pages nearly each of those
-//! reads missed the TLB.
+//! their pages are first touched (measured 8-10 % faster on the 55^3 lattices with and
+//! without particles of docs/performance.md, whose links read populations scattered over
+//! every plane of the lattice).
 
 use std::alloc::{Layout, alloc, alloc_zeroed, dealloc, handle_alloc_error};
 use std::ops::{Deref, DerefMut};

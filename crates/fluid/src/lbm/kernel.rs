@@ -82,14 +82,6 @@ impl<T> Src<T> {
         Src { ptr, len }
     }
 
-    pub fn len(&self) -> usize {
-        self.len
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.len == 0
-    }
-
     /// The `n` values from index `s` on.
     ///
     /// # Safety
@@ -223,7 +215,6 @@ unsafe fn chunk<L: Lattice, T: Real, const W: usize, const NT: Store, const REG:
     unroll!(q in 0..L::Q => {
         // pulled index: q * plane + cell - c_q . strides = cell + offsets[q] - plane
         let s = cell + offsets[q] - plane;
-        debug_assert!(s + W <= src.len());
         // SAFETY: interior cells pull from inside the padded lattice (caller's contract)
         let v = unsafe { src.values(s, W) };
         f[q].copy_from_slice(v);

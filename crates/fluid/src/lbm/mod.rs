@@ -143,8 +143,9 @@ pub struct Lbm<L: Lattice, T: Real> {
     isa: Isa,
     /// non-temporal stores: on for lattices too large for the caches
     pub stream_stores: bool,
-    /// wall seconds spent in the boundary fill and moving-link pass of
-    /// [`Lbm::step_with_moving_links`]
+    /// wall seconds [`Lbm::step_with_moving_links`] spends outside the sweep: the boundary
+    /// fill, the links cut into slabs, the slabs' sums merged (the links themselves are
+    /// handled inside the sweep)
     pub seconds_moving_links: f64,
     pub steps: u64,
     _lattice: std::marker::PhantomData<L>,
@@ -255,6 +256,11 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         self.isa = isa;
         self.rebuild_sweep_runs();
         Ok(())
+    }
+
+    /// The instruction set the sweep is compiled for.
+    pub fn instruction_set(&self) -> Isa {
+        self.isa
     }
 
     /// Padded index of interior cell (i, j, k).
@@ -482,10 +488,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
                 // obstacle population that only the link's own fluid cell (in slab z) reads,
                 // written by this link alone; source and second are fluid or periodic
                 // ghost populations, which no link writes
-                unsafe {
-                    let v = b.w1 * *f.0.add(b.source) + b.w2 * *f.0.add(b.second) + b.add;
-                    *f.0.add(b.target) = v;
-                }
+                unsafe { b.apply(f.0) };
             }
             Ok(())
         };
@@ -683,12 +686,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
     ) -> (usize, f64, f64, f64) {
         let (second, open) = self.bounce_seconds(cell, q);
         let (w1, w2, scale) = bouzidi_weights(frac, open);
-        (
-            second[(frac.clamp(BOUZIDI_MIN, 1.0) >= 0.5) as usize],
-            w1,
-            w2,
-            scale,
-        )
+        (second[beyond_half(frac) as usize], w1, w2, scale)
     }
 
     /// The two candidates for the second population of a bounce-back link from fluid cell
@@ -1006,14 +1004,22 @@ pub(crate) const BOUZIDI_MIN: f64 = 1e-6;
 /// be mispredicted; and the block pass of moving links runs this as vector code.
 #[inline(always)]
 pub(crate) fn bouzidi_weights(frac: f64, open: bool) -> (f64, f64, f64) {
+    let far = beyond_half(frac);
     let frac = frac.clamp(BOUZIDI_MIN, 1.0);
     let near = if open {
         (2.0 * frac, 1.0 - 2.0 * frac, 1.0)
     } else {
         (1.0, 0.0, 1.0)
     };
-    let far = (0.5 / frac, (2.0 * frac - 1.0) / (2.0 * frac), 0.5 / frac);
-    if frac < 0.5 { near } else { far }
+    let beyond = (0.5 / frac, (2.0 * frac - 1.0) / (2.0 * frac), 0.5 / frac);
+    if far { beyond } else { near }
+}
+
+/// Whether a wall at `frac` of the link (clamped as in [`bouzidi_weights`]) lies half way or
+/// farther: Bouzidi's second population is then f*_qbar(x), else the one behind x.
+#[inline(always)]
+pub(crate) fn beyond_half(frac: f64) -> bool {
+    frac.clamp(BOUZIDI_MIN, 1.0) >= 0.5
 }
 
 /// Ladd's moving-wall term 6 w_q (c_qbar . u) scale of a link along `c` (= c_q, weight `w`)

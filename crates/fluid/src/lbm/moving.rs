@@ -420,7 +420,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
                 }));
             };
             let (second, open) = self.bounce_seconds(cell, q);
-            let far = links.fraction[k].clamp(super::BOUZIDI_MIN, 1.0) >= 0.5;
+            let far = super::beyond_half(links.fraction[k]);
             b.source[k] = q * self.plane + cell;
             b.target[k] = L::opposite(q) * self.plane + solid;
             b.second[k] = second[far as usize];
@@ -460,9 +460,8 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
     /// slab's cells are updated, groups summed afterwards. Returns each group's sum.
     ///
     /// Done in the slab's own task, a link's three populations lie around the cells the
-    /// sweep reads there anyway, so that they come from the cache or are the sweep's own
-    /// next loads; a separate pass over all links before the sweep found them in memory
-    /// (the lattice is larger than the cache), one cache miss after another.
+    /// sweep reads there anyway (a separate pass over all links before the sweep spent most
+    /// of its time waiting on those loads, measured in docs/performance.md).
     ///
     /// An invalid link (not from a fluid cell into an obstacle cell, or out of slab order)
     /// stops the step with an error that names it; the lattices are then not swapped.
