@@ -417,7 +417,7 @@ fn every_instruction_set_gives_the_portable_kernels_bits() {
         };
         let mut lbm = Lbm::<D3Q19, T>::new(s).unwrap();
         lbm.set_isa(isa).unwrap();
-        lbm.stream_stores = stream;
+        lbm.set_stream_stores(stream);
         lbm.set_obstacles(&|c| (c[0] as i64 - 9).pow(2) + (c[1] as i64 - 6).pow(2) < 10);
         lbm.set_equilibrium(&swirl(27, 0.04));
         for _ in 0..30 {

@@ -55,6 +55,10 @@ pub struct Coefficients<T> {
     pub source_minus: T,
     /// the regularised operator of Latt & Chopard (2006) with rate `omega_plus` instead of TRT
     pub regularized: bool,
+    /// whether `force` is non-zero: an unforced TRT/BGK sweep runs a variant without the
+    /// Guo terms (a fifth of its arithmetic), which gives the forced kernel's bits at zero
+    /// force
+    pub forced: bool,
 }
 
 /// Pointer to the destination lattice, shared by the threads of one sweep: every cell is
@@ -104,7 +108,15 @@ const QMAX: usize = 27;
 /// the cells of `runs` concurrently. `offsets[q]` must keep every pulled index inside `src`
 /// (true for interior cells of a lattice with one ghost layer).
 #[inline(always)]
-pub unsafe fn sweep_runs<L: Lattice, T: Real, const W: usize, const NT: Store, const REG: bool>(
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn sweep_runs<
+    L: Lattice,
+    T: Real,
+    const W: usize,
+    const NT: Store,
+    const REG: bool,
+    const FORCE: bool,
+>(
     stream: bool,
     runs: &[Run],
     src: Src<T>,
@@ -117,7 +129,15 @@ pub unsafe fn sweep_runs<L: Lattice, T: Real, const W: usize, const NT: Store, c
         if run.len < W {
             for x in 0..run.len {
                 unsafe {
-                    chunk::<L, T, 1, NT, REG>(false, src, dst, plane, offsets, run.start + x, k)
+                    chunk::<L, T, 1, NT, REG, FORCE>(
+                        false,
+                        src,
+                        dst,
+                        plane,
+                        offsets,
+                        run.start + x,
+                        k,
+                    )
                 };
             }
             continue;
@@ -129,23 +149,26 @@ pub unsafe fn sweep_runs<L: Lattice, T: Real, const W: usize, const NT: Store, c
         // left 8 single cells: a fifth of the sweep).
         let head = (W - run.start % W) % W;
         if head > 0 {
-            unsafe { chunk::<L, T, W, NT, REG>(false, src, dst, plane, offsets, run.start, k) };
+            unsafe {
+                chunk::<L, T, W, NT, REG, FORCE>(false, src, dst, plane, offsets, run.start, k)
+            };
         }
         let mut x = head;
         while x + W <= run.len {
             unsafe {
-                chunk::<L, T, W, NT, REG>(stream, src, dst, plane, offsets, run.start + x, k)
+                chunk::<L, T, W, NT, REG, FORCE>(stream, src, dst, plane, offsets, run.start + x, k)
             };
             x += W;
         }
         if x < run.len {
             let last = run.start + run.len - W;
-            unsafe { chunk::<L, T, W, NT, REG>(false, src, dst, plane, offsets, last, k) };
+            unsafe { chunk::<L, T, W, NT, REG, FORCE>(false, src, dst, plane, offsets, last, k) };
         }
     }
 }
 
-/// [`sweep_runs`] compiled for the collision operator of `k` (TRT/BGK or regularised).
+/// [`sweep_runs`] compiled for the collision operator of `k` (TRT/BGK with or without a body
+/// force, or regularised).
 ///
 /// # Safety
 /// As [`sweep_runs`].
@@ -161,9 +184,11 @@ unsafe fn sweep_operator<L: Lattice, T: Real, const W: usize, const NT: Store>(
 ) {
     unsafe {
         if k.regularized {
-            sweep_runs::<L, T, W, NT, true>(stream, runs, src, dst, plane, offsets, k);
+            sweep_runs::<L, T, W, NT, true, true>(stream, runs, src, dst, plane, offsets, k);
+        } else if k.forced {
+            sweep_runs::<L, T, W, NT, false, true>(stream, runs, src, dst, plane, offsets, k);
         } else {
-            sweep_runs::<L, T, W, NT, false>(stream, runs, src, dst, plane, offsets, k);
+            sweep_runs::<L, T, W, NT, false, false>(stream, runs, src, dst, plane, offsets, k);
         }
     }
 }
@@ -225,8 +250,17 @@ macro_rules! unroll {
 }
 
 /// One chunk of `W` cells from padded index `cell`; see [`pull_offsets`] for `offsets`.
+/// Without `FORCE` the Guo terms are left out (`k.force` must be zero): the same operations
+/// otherwise, so the same bits as with them at zero force, up to the sign of a zero.
 #[inline(always)]
-unsafe fn chunk<L: Lattice, T: Real, const W: usize, const NT: Store, const REG: bool>(
+unsafe fn chunk<
+    L: Lattice,
+    T: Real,
+    const W: usize,
+    const NT: Store,
+    const REG: bool,
+    const FORCE: bool,
+>(
     nt: bool,
     src: Src<T>,
     dst: Dst<T>,
@@ -244,12 +278,16 @@ unsafe fn chunk<L: Lattice, T: Real, const W: usize, const NT: Store, const REG:
         let v = unsafe { src.values(s, W) };
         f[q].copy_from_slice(v);
     });
-    // moments: density and momentum
-    let mut rho = [T::ZERO; W];
-    let mut j = [[T::ZERO; W]; 3];
+    // moments: density and momentum; the density in two independent partial sums, so
+    // that its additions form no chain of Q dependent steps (a profile showed the 19-step
+    // chain and the division behind it as a quarter of the in-cache sweep). The sums
+    // start from -0, which the compiler drops (-0 + x = x exactly).
+    let neg_zero = T::of(-0.0);
+    let mut rho2 = [[neg_zero; W]; 2];
+    let mut j = [[neg_zero; W]; 3];
     unroll!(q in 0..L::Q => {
         for l in 0..W {
-            rho[l] += f[q][l];
+            rho2[q % 2][l] += f[q][l];
         }
         for (a, ja) in j.iter_mut().enumerate().take(L::D) {
             match L::C[q][a] {
@@ -267,6 +305,10 @@ unsafe fn chunk<L: Lattice, T: Real, const W: usize, const NT: Store, const REG:
             }
         }
     });
+    let mut rho = [T::ZERO; W];
+    for l in 0..W {
+        rho[l] = rho2[0][l] + rho2[1][l];
+    }
     let one = T::of(1.0);
     let three = T::of(3.0);
     let three_half = T::of(1.5);
@@ -294,18 +336,30 @@ unsafe fn chunk<L: Lattice, T: Real, const W: usize, const NT: Store, const REG:
     }
     for a in 0..L::D {
         for l in 0..W {
-            u[a][l] = (j[a][l] + k.half_force[a]) * inv[l];
+            u[a][l] = if FORCE {
+                (j[a][l] + k.half_force[a]) * inv[l]
+            } else {
+                j[a][l] * inv[l]
+            };
         }
     }
     let mut s = [T::ZERO; W];
     for l in 0..W {
         s[l] = u[0][l] * u[0][l];
-        uf[l] = u[0][l] * k.force[0];
     }
-    for (ua, fa) in u.iter().zip(k.force).take(L::D).skip(1) {
+    for ua in u.iter().take(L::D).skip(1) {
         for l in 0..W {
             s[l] = fma(ua[l], ua[l], s[l]);
-            uf[l] = fma(ua[l], fa, uf[l]);
+        }
+    }
+    if FORCE {
+        for l in 0..W {
+            uf[l] = u[0][l] * k.force[0];
+        }
+        for (ua, fa) in u.iter().zip(k.force).take(L::D).skip(1) {
+            for l in 0..W {
+                uf[l] = fma(ua[l], fa, uf[l]);
+            }
         }
     }
     for l in 0..W {
@@ -327,7 +381,11 @@ unsafe fn chunk<L: Lattice, T: Real, const W: usize, const NT: Store, const REG:
         let mut o = [T::ZERO; W];
         for l in 0..W {
             let relax = fma(w0 * r_plus[l], omu[l], -(k.omega_plus * f[0][l]));
-            o[l] = fma(-w0, suf[l], f[0][l] + relax);
+            o[l] = if FORCE {
+                fma(-w0, suf[l], f[0][l] + relax)
+            } else {
+                f[0][l] + relax
+            };
         }
         unsafe { store::<T, W, NT>(nt, out.add(cell), &o) };
     }
@@ -370,9 +428,11 @@ unsafe fn chunk<L: Lattice, T: Real, const W: usize, const NT: Store, const REG:
             let t = fma(nine_half * cu[l], cu[l], omu[l]);
             let even = fma(w * r_plus[l], t, -(half_plus * sum));
             let odd = fma(w * r_minus[l], cu[l], -(half_minus * diff));
-            let src_even = fma(even_f, cu[l], -(w * suf[l]));
-            let a = even + src_even;
-            let b = odd + odd_f;
+            let (a, b) = if FORCE {
+                (even + fma(even_f, cu[l], -(w * suf[l])), odd + odd_f)
+            } else {
+                (even, odd)
+            };
             oq[l] = f[q][l] + (a + b);
             ob[l] = f[qb][l] + (a - b);
         }
@@ -680,5 +740,94 @@ pub unsafe fn sweep<L: Lattice, T: Real>(
                 false, runs, src, dst, plane, offsets, k,
             ),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lbm::lattice::{D2Q9, D3Q19, D3Q27};
+
+    /// One sweep of an `n^3` box (one ghost layer) of positive pseudo-random populations,
+    /// returning the destination lattice's bits.
+    fn sweep_box<L: Lattice, T: Real>(isa: Isa, k: &Coefficients<T>) -> Vec<u64> {
+        let n = 13;
+        let p = n + 2;
+        let pz = if L::D == 3 { p } else { 1 };
+        let strides = [1, p, p * p];
+        let plane = p * p * pz;
+        let mut seed = 0x9e37_79b9_7f4a_7c15_u64;
+        let src: Vec<T> = (0..L::Q * plane)
+            .map(|_| {
+                seed ^= seed << 13;
+                seed ^= seed >> 7;
+                seed ^= seed << 17;
+                T::of(0.02 + 0.05 * (seed >> 11) as f64 / (1u64 << 53) as f64)
+            })
+            .collect();
+        let mut dst = vec![T::ZERO; src.len()];
+        let zs = if L::D == 3 { 1..n + 1 } else { 0..1 };
+        let runs: Vec<Run> = zs
+            .flat_map(|z| {
+                (1..n + 1).map(move |y| Run {
+                    start: 1 + y * p + z * p * p,
+                    len: n,
+                })
+            })
+            .collect();
+        let offsets = pull_offsets::<L>(plane, strides);
+        let s = Src::new(src.as_ptr(), src.len());
+        // SAFETY: interior runs of a lattice with one ghost layer, one thread
+        unsafe {
+            sweep::<L, T>(
+                isa,
+                false,
+                &runs,
+                s,
+                Dst(dst.as_mut_ptr()),
+                plane,
+                &offsets,
+                k,
+            )
+        };
+        dst.iter().map(|x| x.f64().to_bits()).collect()
+    }
+
+    fn coefficients<T: Real>(omega_minus: f64, forced: bool) -> Coefficients<T> {
+        let wp = 1.0 / 0.58;
+        Coefficients {
+            omega_plus: T::of(wp),
+            omega_minus: T::of(omega_minus),
+            force: [T::ZERO; 3],
+            half_force: [T::ZERO; 3],
+            source_plus: T::of(1.0 - 0.5 * wp),
+            source_minus: T::of(1.0 - 0.5 * omega_minus),
+            regularized: false,
+            forced,
+        }
+    }
+
+    fn unforced_equals_forced<L: Lattice, T: Real>() {
+        // BGK (w- = w+) and TRT with magic 1/4: the variant without the Guo terms must give
+        // the forced kernel's bits at zero force, on every instruction set this CPU has
+        for omega_minus in [1.0 / 0.58, 1.0 / (0.5 + 0.25 / 0.08)] {
+            for isa in [Isa::Baseline, Isa::Avx2, Isa::Avx512] {
+                if !isa.available() {
+                    continue;
+                }
+                let forced = sweep_box::<L, T>(isa, &coefficients(omega_minus, true));
+                let unforced = sweep_box::<L, T>(isa, &coefficients(omega_minus, false));
+                assert!(forced.iter().any(|&b| b != 0), "{isa:?}: nothing swept");
+                assert!(forced == unforced, "{isa:?}, omega- {omega_minus}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_unforced_sweep_gives_the_forced_sweeps_bits_at_zero_force() {
+        unforced_equals_forced::<D2Q9, f64>();
+        unforced_equals_forced::<D3Q19, f64>();
+        unforced_equals_forced::<D3Q19, f32>();
+        unforced_equals_forced::<D3Q27, f32>();
     }
 }

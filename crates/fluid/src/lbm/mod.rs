@@ -141,8 +141,10 @@ pub struct Lbm<L: Lattice, T: Real> {
     pub(crate) links: boundary::Links<T>,
     offsets: [usize; 27],
     isa: Isa,
-    /// non-temporal stores: on for lattices too large for the caches
-    pub stream_stores: bool,
+    /// non-temporal stores: on for lattices too large for the caches, where the timing
+    /// trial of the first sweeps confirms them ([`StoreTrial`])
+    stream_stores: bool,
+    store_trial: Option<StoreTrial>,
     /// wall seconds [`Lbm::step_with_moving_links`] spends outside the sweep: the boundary
     /// fill, the links cut into slabs, the slabs' sums merged (the links themselves are
     /// handled inside the sweep)
@@ -234,6 +236,10 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
             links: boundary::Links::default(),
             isa: Isa::detect(),
             stream_stores: stream_by_default(2 * total * std::mem::size_of::<T>()),
+            // lattices streamed by default (not by GRANFLOW_LBM_STREAM) are tried both ways
+            store_trial: (stream_override().is_none()
+                && stream_by_default(2 * total * std::mem::size_of::<T>()))
+            .then(StoreTrial::default),
             seconds_moving_links: 0.0,
             steps: 0,
             _lattice: std::marker::PhantomData,
@@ -529,25 +535,43 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         let s = &self.settings;
         let tau_m = s.collision.tau_minus(s.tau);
         let (wp, wm) = (1.0 / s.tau, 1.0 / tau_m);
+        let force: [T; 3] = std::array::from_fn(|a| T::of(s.force[a]));
         Coefficients {
             omega_plus: T::of(wp),
             omega_minus: T::of(wm),
-            force: std::array::from_fn(|a| T::of(s.force[a])),
+            force,
             half_force: std::array::from_fn(|a| T::of(0.5 * s.force[a])),
             source_plus: T::of(1.0 - 0.5 * wp),
             source_minus: T::of(1.0 - 0.5 * wm),
             regularized: s.collision == Collision::Regularized,
+            forced: force.iter().any(|&f| f != T::ZERO),
         }
+    }
+
+    /// Non-temporal stores on (`true`) or off for the sweeps from now on, ending any timing
+    /// trial; they change no bits.
+    pub fn set_stream_stores(&mut self, on: bool) {
+        self.stream_stores = on;
+        self.store_trial = None;
+    }
+
+    /// Whether the sweeps use non-temporal stores (after the trial: its verdict).
+    pub fn stream_stores(&self) -> bool {
+        self.stream_stores
     }
 
     /// The fused stream-collide sweep over the fluid cells, after the boundary fill.
     fn sweep(&mut self) {
+        let trial = self.store_trial.map(|t| t.sweeps);
+        let started = std::time::Instant::now();
         let k = self.coefficients();
         let dst = Dst(self.scratch.as_mut_ptr());
         let src = kernel::Src::new(self.f.as_ptr(), self.f.len());
         let (plane, offsets, isa) = (self.plane, &self.offsets, self.isa);
         let per_task = (self.sweep_runs.len() / (8 * rayon::current_num_threads())).max(1);
-        let stream = self.stream_stores;
+        // in the trial: a first sweep with plain stores (untimed: it faults in the second
+        // lattice's pages), then streaming and plain stores in turn
+        let stream = trial.map_or(self.stream_stores, |n| n % 2 == 1);
         let sweep = |runs: &[Run]| {
             // SAFETY: the runs are disjoint sets of interior cells, each written by one task;
             // interior cells pull only from inside the padded lattice.
@@ -558,6 +582,17 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
             sweep(&self.sweep_runs);
         } else {
             self.sweep_runs.par_chunks(per_task).for_each(sweep);
+        }
+        if let Some(t) = &mut self.store_trial {
+            if t.sweeps > 0 {
+                let s = &mut t.seconds[stream as usize];
+                *s = s.min(started.elapsed().as_secs_f64());
+            }
+            t.sweeps += 1;
+            if t.sweeps > 2 * StoreTrial::SWEEPS {
+                self.stream_stores = t.seconds[1] < StoreTrial::MARGIN * t.seconds[0];
+                self.store_trial = None;
+            }
         }
         std::mem::swap(&mut self.f, &mut self.scratch);
         self.steps += 1;
@@ -980,10 +1015,9 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
 /// limit where the cache size is unknown, or is a virtual machine's report of a host's
 /// cache); `GRANFLOW_LBM_STREAM=0|1` overrides. Streaming stores change no bits.
 fn stream_by_default(bytes: usize) -> bool {
-    match std::env::var("GRANFLOW_LBM_STREAM").as_deref() {
-        Ok("0") => false,
-        Ok("1") => true,
-        _ => {
+    match stream_override() {
+        Some(on) => on,
+        None => {
             static LIMIT: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
             bytes
                 > *LIMIT.get_or_init(|| {
@@ -991,6 +1025,46 @@ fn stream_by_default(bytes: usize) -> bool {
                 })
         }
     }
+}
+
+/// `GRANFLOW_LBM_STREAM=0|1`: non-temporal stores off or on, without a timing trial.
+fn stream_override() -> Option<bool> {
+    match std::env::var("GRANFLOW_LBM_STREAM").as_deref() {
+        Ok("0") => Some(false),
+        Ok("1") => Some(true),
+        _ => None,
+    }
+}
+
+/// The timing trial of the store kinds on a lattice too large for the caches: whether
+/// non-temporal stores pay depends on the machine more than on the lattice (measured: +50 %
+/// on a Zen 2 guest, 200^3 f64; -20 to -50 % on a Zen 3 guest whose STREAM triad with
+/// non-temporal stores ran at 24 GB/s against 32 GB/s with write-allocate), so the first
+/// sweeps of a run time both, [`StoreTrial::SWEEPS`] each, and the rest stream only if
+/// their fastest streaming sweep beat the fastest plain one by [`StoreTrial::MARGIN`] (a
+/// noisy machine should not tip a tie towards the kind that can lose half the speed).
+/// The populations are the same either way; only the speed depends on the verdict.
+#[derive(Debug, Clone, Copy)]
+struct StoreTrial {
+    /// sweeps done in the trial, the untimed first one included
+    sweeps: u32,
+    /// the shortest sweep with plain stores and with streaming stores, wall seconds
+    seconds: [f64; 2],
+}
+
+impl Default for StoreTrial {
+    fn default() -> Self {
+        StoreTrial {
+            sweeps: 0,
+            seconds: [f64::INFINITY; 2],
+        }
+    }
+}
+
+impl StoreTrial {
+    const SWEEPS: u32 = 2;
+    /// streaming must take at most this fraction of the plain sweep's time
+    const MARGIN: f64 = 0.95;
 }
 
 /// Lattices this many times the largest cache are streamed: beyond it the next sweep finds
@@ -1183,5 +1257,43 @@ pub fn new_lattice_fluid(
             format!("\"{l}\""),
             "expected d2q9, d3q19 or d3q27",
         )),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_store_trial_picks_a_kind_and_changes_no_bits() {
+        // a lattice made to run the trial (normally only those beyond twice the largest
+        // cache do): after its 1 + 2 * SWEEPS sweeps the trial is over, one store kind is
+        // kept, and the populations are those of a run with plain stores throughout
+        let settings = LbmSettings {
+            cells: [37, 21, 19],
+            dim: 3,
+            tau: 0.6,
+            collision: Collision::Trt { magic: 0.25 },
+            force: [1e-6, 0.0, 0.0],
+            boundaries: [[LbmBoundary::Periodic; 2]; 3],
+        };
+        let run = |trial: bool| {
+            let mut lbm = Lbm::<D3Q19, f64>::new(settings.clone()).unwrap();
+            lbm.set_stream_stores(trial);
+            if trial {
+                lbm.store_trial = Some(StoreTrial::default());
+            }
+            lbm.set_equilibrium(&|c| (1.0, [0.02 * (c[1] as f64 * 0.3).sin(), 0.0, 0.0]));
+            for n in 0..2 * StoreTrial::SWEEPS + 3 {
+                assert_eq!(
+                    lbm.store_trial.is_some(),
+                    trial && n <= 2 * StoreTrial::SWEEPS
+                );
+                lbm.step();
+            }
+            assert!(lbm.store_trial.is_none());
+            lbm.f.iter().map(|x| x.to_bits()).collect::<Vec<u64>>()
+        };
+        assert!(run(true) == run(false));
     }
 }
