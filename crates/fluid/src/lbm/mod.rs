@@ -1038,8 +1038,9 @@ fn stream_override() -> Option<bool> {
 
 /// The timing trial of the store kinds on a lattice too large for the caches: whether
 /// non-temporal stores pay depends on the machine more than on the lattice (measured: +50 %
-/// on a Zen 2 guest, 200^3 f64; -20 to -50 % on a Zen 3 guest whose STREAM triad with
-/// non-temporal stores ran at 24 GB/s against 32 GB/s with write-allocate), so the first
+/// on a Zen 2 guest, 200^3 f64; a half to a third of the plain stores' speed for D3Q19 on
+/// a Zen 3 guest whose STREAM triad with non-temporal stores ran at 24 GB/s against 32 GB/s
+/// with write-allocate, yet above the plain speed for D2Q9 there), so the first
 /// sweeps of a run time both, [`StoreTrial::SWEEPS`] each, and the rest stream only if
 /// their fastest streaming sweep beat the fastest plain one by [`StoreTrial::MARGIN`] (a
 /// noisy machine should not tip a tie towards the kind that can lose half the speed).
