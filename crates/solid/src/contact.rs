@@ -19,6 +19,7 @@
 //! The contact point sits in the middle of the overlap: lever arms a_a = R_a - delta/2 and
 //! a_b = R_b - delta/2, so that the torques conserve total angular momentum exactly.
 
+use crate::lanes::{F4, NormalLanes};
 use granflow_core::Vec3;
 
 /// The normal part of a contact law, monomorphised into the force loops (no dynamic dispatch).
@@ -27,6 +28,10 @@ pub trait NormalLaw: Sync + Send + Copy {
     /// stiffness (N/m) and damping (kg/s) at this overlap; `sqrt_m_eff` = sqrt(m_eff) (kg^1/2),
     /// passed in because the callers know it without a square root for equal masses.
     fn evaluate(&self, overlap: f64, v_n: f64, sqrt_m_eff: f64, r_eff: f64) -> NormalResponse;
+
+    /// [`NormalLaw::evaluate`] for four contacts at once, lane by lane the same operations
+    /// (so the same bits).
+    fn evaluate_lanes(&self, overlap: F4, v_n: F4, sqrt_m_eff: F4, r_eff: F4) -> NormalLanes;
 
     /// Elastic energy stored at this overlap, J.
     fn elastic_energy(&self, overlap: f64, r_eff: f64) -> f64;
@@ -134,6 +139,19 @@ impl NormalLaw for LinearSpringDashpot {
         }
     }
 
+    #[inline(always)]
+    fn evaluate_lanes(&self, overlap: F4, v_n: F4, sqrt_m_eff: F4, _r_eff: F4) -> NormalLanes {
+        let eta = match self.damping {
+            LinearDamping::Coefficient(eta) => F4::splat(eta),
+            LinearDamping::Restitution { .. } => F4::splat(self.eta_scale) * sqrt_m_eff,
+        };
+        NormalLanes {
+            force: F4::splat(self.stiffness) * overlap - eta * v_n,
+            tangential_stiffness: F4::splat(self.tangential_stiffness_ratio * self.stiffness),
+            tangential_damping: F4::splat(self.tangential_damping_ratio) * eta,
+        }
+    }
+
     fn elastic_energy(&self, overlap: f64, _r_eff: f64) -> f64 {
         0.5 * self.stiffness * overlap * overlap
     }
@@ -195,6 +213,23 @@ impl NormalLaw for Hertz {
                 * TWO_SQRT_FIVE_SIXTHS
                 * self.beta
                 * k_t.sqrt()
+                * sqrt_m_eff,
+        }
+    }
+
+    #[inline(always)]
+    fn evaluate_lanes(&self, overlap: F4, v_n: F4, sqrt_m_eff: F4, r_eff: F4) -> NormalLanes {
+        let root = (r_eff * overlap).sqrt();
+        let s_n = F4::splat(2.0 * self.effective_modulus) * root;
+        let k_t = F4::splat(8.0 * self.effective_shear_modulus) * root;
+        const TWO_SQRT_FIVE_SIXTHS: f64 = 1.825_741_858_350_553_7;
+        let eta = F4::splat(TWO_SQRT_FIVE_SIXTHS * self.beta) * s_n.sqrt() * sqrt_m_eff;
+        NormalLanes {
+            force: F4::splat(4.0 / 3.0 * self.effective_modulus) * root * overlap - eta * v_n,
+            tangential_stiffness: k_t,
+            tangential_damping: F4::splat(
+                self.tangential_damping_ratio * TWO_SQRT_FIVE_SIXTHS * self.beta,
+            ) * k_t.sqrt()
                 * sqrt_m_eff,
         }
     }

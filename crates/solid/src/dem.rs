@@ -11,6 +11,7 @@
 //! block order. Other reductions use fixed chunks. Same input and thread count, same bits.
 
 use crate::contact::{ContactKinematics, ContactModel, NormalLaw, contact_force};
+use crate::lanes::{self, PairBlock, PairState};
 use crate::long_range::LongRange;
 use crate::neighbour::NeighbourList;
 use crate::particles::Particles;
@@ -86,6 +87,9 @@ struct BlockBuffer {
     lo: usize,
     force: Vec<Vec3>,
     torque: Vec<Vec3>,
+    /// scratch of the pair passes: touching (row, entry), and entries that parted
+    found: Vec<(u32, u32)>,
+    parted: Vec<u32>,
 }
 
 /// The particles that may touch one wall before the next list rebuild, with their contact
@@ -259,20 +263,41 @@ impl Dem {
                 let t = &p.torque[lo..lo + x.len()];
                 let inv_m = &p.inv_mass[lo..lo + x.len()];
                 let inv_i = &p.inv_inertia[lo..lo + x.len()];
-                let mut bad = None;
-                let mut stale = !valid_list;
+                // no branch on the checks inside the loop: any bad particle is looked up after
+                let mut all_inside = true;
+                let mut moved = 0.0f64;
+                let reference: &[Vec3] = if valid_list {
+                    &reference[lo..lo + x.len()]
+                } else {
+                    &[]
+                };
+                let periodic = domain.any_periodic();
                 for o in 0..x.len() {
                     v[o] += (half * inv_m[o]) * f[o];
                     w[o] += (half * inv_i[o]) * t[o];
-                    x[o] = domain.wrap(x[o] + dt * v[o]);
-                    if bad.is_none() && !inside(&domain, margin, x[o], v[o]) {
-                        bad = Some(lo + o);
-                    }
-                    if valid_list && !stale {
-                        stale = domain.separation(x[o], reference[lo + o]).length_squared() > limit;
-                    }
+                    x[o] = if periodic {
+                        domain.wrap(x[o] + dt * v[o])
+                    } else {
+                        x[o] + dt * v[o]
+                    };
+                    all_inside &= inside(&domain, margin, x[o], v[o]);
                 }
-                (bad, stale)
+                for (o, &r) in reference.iter().enumerate() {
+                    let d = if periodic {
+                        domain.separation(x[o], r)
+                    } else {
+                        x[o] - r
+                    };
+                    moved = moved.max(d.length_squared());
+                }
+                let bad = if all_inside {
+                    None
+                } else {
+                    (0..x.len())
+                        .find(|&o| !inside(&domain, margin, x[o], v[o]))
+                        .map(|o| lo + o)
+                };
+                (bad, !valid_list || moved > limit)
             })
             .collect();
         self.time = (self.steps + 1) as f64 * dt;
@@ -356,6 +381,13 @@ impl Dem {
         let friction = settings.friction;
         let long_range = settings.long_range;
         let long_active = long_range.is_active();
+        let avx2 = lanes::use_avx2();
+        // the pair passes index particles by the list's entries unchecked: every entry is a
+        // slot of the particle set the list was built for, which can only have grown since
+        assert!(
+            self.list.slots <= n,
+            "neighbour list built for more particles than there are"
+        );
         let p = &self.particles;
         let offsets = &self.list.offsets;
         let neighbours = &self.list.neighbours;
@@ -391,6 +423,40 @@ impl Dem {
                 let (position, velocity, omega) = (&p.position[..], &p.velocity[..], &p.omega[..]);
                 let (radius, mass, sqrt_mass, charge) =
                     (&p.radius[..], &p.mass[..], &p.sqrt_mass[..], &p.charge[..]);
+                if !long_active {
+                    let state = PairState {
+                        domain,
+                        dt,
+                        friction,
+                        position,
+                        velocity,
+                        omega,
+                        radius,
+                        mass,
+                        sqrt_mass,
+                        offsets,
+                        neighbours,
+                    };
+                    let mut out = PairBlock {
+                        lo,
+                        base,
+                        shear,
+                        touching,
+                        force: &mut buf.force,
+                        torque: &mut buf.torque,
+                        found: &mut buf.found,
+                        parted: &mut buf.parted,
+                    };
+                    lanes::contacts::<L, PERIODIC>(
+                        avx2,
+                        &law,
+                        &state,
+                        lo..hi,
+                        &mut out,
+                        &mut stats,
+                    );
+                    return stats;
+                }
                 for i in lo..hi {
                     let (xi, vi, wi) = (position[i], velocity[i], omega[i]);
                     let (ri, mi, sqrt_mi) = (radius[i], mass[i], sqrt_mass[i]);
@@ -492,56 +558,63 @@ impl Dem {
         let t = self.time;
         let vdw = long_range.van_der_waals;
         let p = &self.particles;
-        for ((wall, wc), reaction) in self
+        // one task per wall; the counters are summed and maximised in wall order after
+        let per_wall: Vec<(usize, f64)> = self
             .walls
-            .iter()
-            .zip(self.wall_contacts.iter_mut())
-            .zip(self.wall_force.iter_mut())
-        {
-            let point = wall.point_at(t);
-            let wall_velocity = wall.motion.velocity(t);
-            let normal = wall.normal;
-            let mut total = Vec3::ZERO;
-            wc.force.clear();
-            wc.force.resize(wc.candidates.len(), Vec3::ZERO);
-            wc.torque.clear();
-            wc.torque.resize(wc.candidates.len(), Vec3::ZERO);
-            for (k, &i) in wc.candidates.iter().enumerate() {
-                let i = i as usize;
-                let radius = p.radius[i];
-                let dist = (p.position[i] - point).dot(normal);
-                let mut fw = Vec3::ZERO;
-                if dist < radius {
-                    let overlap = radius - dist;
-                    let arm = radius - 0.5 * overlap;
-                    let kin = ContactKinematics {
-                        normal,
-                        overlap,
-                        relative_velocity: p.velocity[i]
-                            - wall_velocity
-                            - (arm * p.omega[i]).cross(normal),
-                        sqrt_m_eff: p.sqrt_mass[i],
-                        r_eff: radius,
-                    };
-                    let (fc, ft) = contact_force(&law, wall.friction, &kin, &mut wc.shear[k], dt);
-                    fw = fc;
-                    wc.torque[k] = -arm * normal.cross(ft);
-                    wc.touching[k] = true;
-                    stats.wall_contacts += 1;
-                    if overlap > stats.max_overlap_ratio * radius {
-                        stats.max_overlap_ratio = overlap / radius;
+            .par_iter()
+            .zip(self.wall_contacts.par_iter_mut())
+            .zip(self.wall_force.par_iter_mut())
+            .map(|((wall, wc), reaction)| {
+                let point = wall.point_at(t);
+                let wall_velocity = wall.motion.velocity(t);
+                let normal = wall.normal;
+                let mut total = Vec3::ZERO;
+                let (mut touching, mut max_ratio) = (0usize, 0.0f64);
+                wc.force.clear();
+                wc.force.resize(wc.candidates.len(), Vec3::ZERO);
+                wc.torque.clear();
+                wc.torque.resize(wc.candidates.len(), Vec3::ZERO);
+                for (k, &i) in wc.candidates.iter().enumerate() {
+                    let i = i as usize;
+                    let radius = p.radius[i];
+                    let dist = (p.position[i] - point).dot(normal);
+                    let mut fw = Vec3::ZERO;
+                    if dist < radius {
+                        let overlap = radius - dist;
+                        let arm = radius - 0.5 * overlap;
+                        let kin = ContactKinematics {
+                            normal,
+                            overlap,
+                            relative_velocity: p.velocity[i]
+                                - wall_velocity
+                                - (arm * p.omega[i]).cross(normal),
+                            sqrt_m_eff: p.sqrt_mass[i],
+                            r_eff: radius,
+                        };
+                        let (fc, ft) =
+                            contact_force(&law, wall.friction, &kin, &mut wc.shear[k], dt);
+                        fw = fc;
+                        wc.torque[k] = -arm * normal.cross(ft);
+                        wc.touching[k] = true;
+                        touching += 1;
+                        max_ratio = max_ratio.max(overlap / radius);
+                    } else if wc.touching[k] {
+                        wc.touching[k] = false;
+                        wc.shear[k] = Vec3::ZERO;
                     }
-                } else if wc.touching[k] {
-                    wc.touching[k] = false;
-                    wc.shear[k] = Vec3::ZERO;
+                    if let Some(v) = vdw {
+                        fw -= v.magnitude(dist - radius, radius) * normal;
+                    }
+                    wc.force[k] = fw;
+                    total -= fw;
                 }
-                if let Some(v) = vdw {
-                    fw -= v.magnitude(dist - radius, radius) * normal;
-                }
-                wc.force[k] = fw;
-                total -= fw;
-            }
-            *reaction = total;
+                *reaction = total;
+                (touching, max_ratio)
+            })
+            .collect();
+        for (touching, max_ratio) in per_wall {
+            stats.wall_contacts += touching;
+            stats.max_overlap_ratio = stats.max_overlap_ratio.max(max_ratio);
         }
         let t2 = Instant::now();
         self.timers.walls += (t2 - t1).as_secs_f64();
@@ -638,15 +711,14 @@ impl Dem {
 /// Whether a particle is finite and inside the box (on non-periodic axes, within `margin`).
 #[inline(always)]
 fn inside(domain: &Domain, margin: f64, x: Vec3, v: Vec3) -> bool {
-    if !(x.is_finite() && v.is_finite()) {
-        return false;
-    }
+    // bitwise, not short-circuit: no branches in the integration loop
+    let mut ok = true;
     for k in 0..3 {
-        if !domain.periodic[k] && (x[k] < domain.lo[k] - margin || x[k] > domain.hi[k] + margin) {
-            return false;
-        }
+        ok &= x[k].is_finite() & v[k].is_finite();
+        ok &= domain.periodic[k]
+            | ((x[k] >= domain.lo[k] - margin) & (x[k] <= domain.hi[k] + margin));
     }
-    true
+    ok
 }
 
 /// Per-block mutable pieces of the entry arrays.

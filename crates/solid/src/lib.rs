@@ -12,6 +12,7 @@
 //! - [`walls`]: plane walls and their prescribed motion
 //! - [`neighbour`]: linked cells and the Verlet list with contact history
 //! - [`dem`]: the stepper
+//! - [`lanes`]: the contact pairs four at a time (the stepper's pair loop)
 //! - [`diagnostics`]: energies and momenta
 //!
 //! Hard-sphere event-driven dynamics, after the lecture's section 1B: [`hard`].
@@ -20,6 +21,7 @@ pub mod contact;
 pub mod dem;
 pub mod diagnostics;
 pub mod hard;
+pub mod lanes;
 pub mod long_range;
 pub mod neighbour;
 pub mod particles;

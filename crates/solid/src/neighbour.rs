@@ -140,6 +140,8 @@ pub struct NeighbourList {
     pub grid: CellGrid,
     /// number of builds so far
     pub builds: u64,
+    /// particles at the last build: every neighbour index is below it
+    pub slots: usize,
 }
 
 impl NeighbourList {
@@ -280,6 +282,7 @@ impl NeighbourList {
         self.reference.clear();
         self.reference.extend_from_slice(positions);
         self.builds += 1;
+        self.slots = n;
     }
 }
 
