@@ -268,8 +268,7 @@ pub fn load_state(path: &Path, body: &[u8], header: &Header, dem: &mut Dem) -> R
     ]
     .iter()
     .all(|&l| l == n)
-        && dem.list.offsets.len() == n + 1
-        && dem.list.shear.len() == dem.list.neighbours.len()
+        && dem.list.rows_restored(n)
         && dem.wall_contacts.iter().all(|w| {
             w.shear.len() == w.candidates.len() && w.candidates.iter().all(|&c| (c as usize) < n)
         })

@@ -20,8 +20,17 @@ use granflow_core::{Domain, Error, Result, Vec3};
 use rayon::prelude::*;
 use std::time::Instant;
 
-/// Particles per task in the per-particle passes; fixed so that sums do not depend on threads.
+/// Particles per task in the reductions over particles (energies, momenta); fixed so that
+/// sums do not depend on threads.
 pub const PASS_CHUNK: usize = 4096;
+
+/// Particles per task in the two integration passes of a step: two tasks per thread. These
+/// passes sum nothing across particles (each particle's update is its own, the checks are
+/// an and and a maximum), so the split may follow the thread count without changing a bit.
+fn step_chunk(n: usize) -> usize {
+    let threads = rayon::current_num_threads().max(1);
+    n.div_ceil(2 * threads).next_multiple_of(64).max(512)
+}
 
 /// What stays fixed during a run.
 #[derive(Debug, Clone, PartialEq)]
@@ -249,16 +258,17 @@ impl Dem {
         let p = &mut self.particles;
         let reference = &self.list.reference;
         let n = p.len();
+        let chunk = step_chunk(n);
         // kick, drift, and per chunk: first bad particle, whether the list is stale
         let checks: Vec<(Option<usize>, bool)> = (
-            p.position.par_chunks_mut(PASS_CHUNK),
-            p.velocity.par_chunks_mut(PASS_CHUNK),
-            p.omega.par_chunks_mut(PASS_CHUNK),
+            p.position.par_chunks_mut(chunk),
+            p.velocity.par_chunks_mut(chunk),
+            p.omega.par_chunks_mut(chunk),
         )
             .into_par_iter()
             .enumerate()
             .map(|(c, (x, v, w))| {
-                let lo = c * PASS_CHUNK;
+                let lo = c * chunk;
                 let f = &p.force[lo..lo + x.len()];
                 let t = &p.torque[lo..lo + x.len()];
                 let inv_m = &p.inv_mass[lo..lo + x.len()];
@@ -391,6 +401,7 @@ impl Dem {
         let p = &self.particles;
         let offsets = &self.list.offsets;
         let neighbours = &self.list.neighbours;
+        let owner = &self.list.owner;
         let mut shear_touch = split_blocks(
             offsets,
             &bounds,
@@ -436,6 +447,7 @@ impl Dem {
                         sqrt_mass,
                         offsets,
                         neighbours,
+                        owner,
                     };
                     let mut out = PairBlock {
                         lo,
@@ -636,16 +648,17 @@ impl Dem {
             ));
         }
         let p = &mut self.particles;
+        let chunk = step_chunk(p.len());
         (
-            p.force.par_chunks_mut(PASS_CHUNK),
-            p.torque.par_chunks_mut(PASS_CHUNK),
-            p.velocity.par_chunks_mut(PASS_CHUNK),
-            p.omega.par_chunks_mut(PASS_CHUNK),
+            p.force.par_chunks_mut(chunk),
+            p.torque.par_chunks_mut(chunk),
+            p.velocity.par_chunks_mut(chunk),
+            p.omega.par_chunks_mut(chunk),
         )
             .into_par_iter()
             .enumerate()
             .for_each(|(c, (force, torque, v, w))| {
-                let lo = c * PASS_CHUNK;
+                let lo = c * chunk;
                 let hi = lo + force.len();
                 let m = &p.mass[lo..hi];
                 if external.is_empty() {

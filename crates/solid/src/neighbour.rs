@@ -131,6 +131,8 @@ pub struct NeighbourList {
     pub offsets: Vec<u32>,
     /// j of each entry (j > i), ascending within a row
     pub neighbours: Vec<u32>,
+    /// i of each entry (the row it belongs to)
+    pub owner: Vec<u32>,
     /// tangential spring of each entry, m
     pub shear: Vec<Vec3>,
     /// whether the pair was in contact after the last force evaluation
@@ -164,6 +166,44 @@ impl NeighbourList {
     #[inline(always)]
     pub fn row(&self, i: usize) -> std::ops::Range<usize> {
         self.offsets[i] as usize..self.offsets[i + 1] as usize
+    }
+
+    /// The row of each entry from the row starts.
+    fn fill_owners(&mut self) {
+        self.owner.clear();
+        self.owner.reserve(self.neighbours.len());
+        for (i, w) in self.offsets.windows(2).enumerate() {
+            self.owner
+                .extend(std::iter::repeat_n(i as u32, (w[1] - w[0]) as usize));
+        }
+    }
+
+    /// After `offsets`, `neighbours`, `shear` and `touching` were set from outside (a
+    /// checkpoint) for `particles` particles: checks that they form a half list of those
+    /// particles (rows ascending, every j a slot above its row) and derives what the list
+    /// keeps besides; false if they do not.
+    pub fn rows_restored(&mut self, particles: usize) -> bool {
+        let n = self.neighbours.len();
+        let rows_ok = self.offsets.len() == particles + 1
+            && self.offsets.first() == Some(&0)
+            && self.offsets.last().map(|&o| o as usize) == Some(n)
+            && self.offsets.windows(2).all(|w| w[0] <= w[1])
+            && self.shear.len() == n
+            && self.touching.len() == n;
+        if !rows_ok {
+            return false;
+        }
+        for i in 0..particles {
+            if self.neighbours[self.row(i)]
+                .iter()
+                .any(|&j| j as usize <= i || j as usize >= particles)
+            {
+                return false;
+            }
+        }
+        self.fill_owners();
+        self.slots = particles;
+        true
     }
 
     /// Largest cell edge needed for these radii, m.
@@ -277,6 +317,7 @@ impl NeighbourList {
         }
         self.offsets = offsets;
         self.neighbours = neighbours;
+        self.fill_owners();
         self.shear = shear;
         self.touching = touching;
         self.reference.clear();
