@@ -196,6 +196,16 @@ impl Dem {
             return Err(self.escape_error(i));
         }
         self.rebuild_lists();
+        check_external(&self.external_force, self.particles.len())?;
+        let gravity = self.settings.gravity_at(self.time);
+        let p = &mut self.particles;
+        for i in 0..p.len() {
+            p.force[i] = p.mass[i] * gravity;
+            if let Some(e) = self.external_force.get(i) {
+                p.force[i] += *e;
+            }
+            p.torque[i] = Vec3::ZERO;
+        }
         self.compute_forces(0.0)
     }
 
@@ -260,17 +270,22 @@ impl Dem {
         let n = p.len();
         let chunk = step_chunk(n);
         // kick, drift, and per chunk: first bad particle, whether the list is stale
+        // the body force at the end of the step, where the pairs will add to it
+        let gravity = self.settings.gravity_at((self.steps + 1) as f64 * dt);
+        let external = &self.external_force[..];
+        check_external(external, n)?;
         let checks: Vec<(Option<usize>, bool)> = (
             p.position.par_chunks_mut(chunk),
             p.velocity.par_chunks_mut(chunk),
             p.omega.par_chunks_mut(chunk),
+            p.force.par_chunks_mut(chunk),
+            p.torque.par_chunks_mut(chunk),
         )
             .into_par_iter()
             .enumerate()
-            .map(|(c, (x, v, w))| {
+            .map(|(c, (x, v, w, f, t))| {
                 let lo = c * chunk;
-                let f = &p.force[lo..lo + x.len()];
-                let t = &p.torque[lo..lo + x.len()];
+                let m = &p.mass[lo..lo + x.len()];
                 let inv_m = &p.inv_mass[lo..lo + x.len()];
                 let inv_i = &p.inv_inertia[lo..lo + x.len()];
                 // no branch on the checks inside the loop: any bad particle is looked up after
@@ -285,6 +300,8 @@ impl Dem {
                 for o in 0..x.len() {
                     v[o] += (half * inv_m[o]) * f[o];
                     w[o] += (half * inv_i[o]) * t[o];
+                    f[o] = m[o] * gravity;
+                    t[o] = Vec3::ZERO;
                     x[o] = if periodic {
                         domain.wrap(x[o] + dt * v[o])
                     } else {
@@ -299,6 +316,11 @@ impl Dem {
                         x[o] - r
                     };
                     moved = moved.max(d.length_squared());
+                }
+                if !external.is_empty() {
+                    for (f, e) in f.iter_mut().zip(&external[lo..lo + x.len()]) {
+                        *f += *e;
+                    }
                 }
                 let bad = if all_inside {
                     None
@@ -398,10 +420,49 @@ impl Dem {
             self.list.slots <= n,
             "neighbour list built for more particles than there are"
         );
-        let p = &self.particles;
+        let Particles {
+            position,
+            velocity,
+            omega,
+            radius,
+            mass,
+            sqrt_mass,
+            charge,
+            force,
+            torque,
+            ..
+        } = &mut self.particles;
+        let (position, velocity, omega) = (&position[..], &velocity[..], &omega[..]);
+        let (radius, mass, sqrt_mass, charge) =
+            (&radius[..], &mass[..], &sqrt_mass[..], &charge[..]);
         let offsets = &self.list.offsets;
         let neighbours = &self.list.neighbours;
         let owner = &self.list.owner;
+        // Block 0 adds straight into the particles' forces (which hold the body forces), the
+        // others into buffers summed after.
+        let mut targets: Vec<Target> = Vec::with_capacity(blocks);
+        for (b, buf) in self.blocks.iter_mut().enumerate() {
+            let lo = bounds[b];
+            buf.lo = lo;
+            buf.force.clear();
+            buf.torque.clear();
+            if b > 0 {
+                let top = (lo..bounds[b + 1])
+                    .filter(|&i| offsets[i + 1] > offsets[i])
+                    .map(|i| neighbours[offsets[i + 1] as usize - 1] as usize + 1)
+                    .fold(bounds[b + 1], usize::max);
+                buf.force.resize(top - lo, Vec3::ZERO);
+                buf.torque.resize(top - lo, Vec3::ZERO);
+            }
+            targets.push(Target {
+                lo,
+                force: None,
+                found: &mut buf.found,
+                parted: &mut buf.parted,
+                buffer: (&mut buf.force, &mut buf.torque),
+            });
+        }
+        targets[0].force = Some((&mut force[..], &mut torque[..]));
         let mut shear_touch = split_blocks(
             offsets,
             &bounds,
@@ -409,31 +470,24 @@ impl Dem {
             &mut self.list.touching,
         );
 
-        let results: Vec<ContactStats> = self
-            .blocks
+        let results: Vec<ContactStats> = targets
             .par_iter_mut()
             .zip(shear_touch.par_iter_mut())
             .enumerate()
-            .map(|(b, (buf, (shear, touching)))| {
-                let lo = bounds[b];
+            .map(|(b, (target, (shear, touching)))| {
                 let hi = bounds[b + 1];
-                let base = offsets[lo] as usize;
-                let mut top = hi;
-                for i in lo..hi {
-                    let (a, z) = (offsets[i] as usize, offsets[i + 1] as usize);
-                    if z > a {
-                        top = top.max(neighbours[z - 1] as usize + 1);
-                    }
-                }
-                buf.lo = lo;
-                buf.force.clear();
-                buf.force.resize(top - lo, Vec3::ZERO);
-                buf.torque.clear();
-                buf.torque.resize(top - lo, Vec3::ZERO);
+                let base = offsets[bounds[b]] as usize;
+                // where this block adds: index = particle slot - lo
+                let (lo, bforce, btorque) = match &mut target.force {
+                    Some((f, t)) => (0, &mut **f, &mut **t),
+                    None => (
+                        target.lo,
+                        &mut target.buffer.0[..],
+                        &mut target.buffer.1[..],
+                    ),
+                };
+                let first_row = target.lo;
                 let mut stats = ContactStats::default();
-                let (position, velocity, omega) = (&p.position[..], &p.velocity[..], &p.omega[..]);
-                let (radius, mass, sqrt_mass, charge) =
-                    (&p.radius[..], &p.mass[..], &p.sqrt_mass[..], &p.charge[..]);
                 if !long_active {
                     let state = PairState {
                         domain,
@@ -454,22 +508,22 @@ impl Dem {
                         base,
                         shear,
                         touching,
-                        force: &mut buf.force,
-                        torque: &mut buf.torque,
-                        found: &mut buf.found,
-                        parted: &mut buf.parted,
+                        force: bforce,
+                        torque: btorque,
+                        found: target.found,
+                        parted: target.parted,
                     };
                     lanes::contacts::<L, PERIODIC>(
                         avx2,
                         &law,
                         &state,
-                        lo..hi,
+                        first_row..hi,
                         &mut out,
                         &mut stats,
                     );
                     return stats;
                 }
-                for i in lo..hi {
+                for i in first_row..hi {
                     let (xi, vi, wi) = (position[i], velocity[i], omega[i]);
                     let (ri, mi, sqrt_mi) = (radius[i], mass[i], sqrt_mass[i]);
                     let mut fi = Vec3::ZERO;
@@ -516,7 +570,7 @@ impl Dem {
                             if ft != Vec3::ZERO {
                                 let tn = normal.cross(ft);
                                 ti -= arm_i * tn;
-                                buf.torque[j - lo] -= arm_j * tn;
+                                btorque[j - lo] -= arm_j * tn;
                             }
                             if !*touch {
                                 *touch = true;
@@ -543,16 +597,17 @@ impl Dem {
                         }
                         if f != Vec3::ZERO {
                             fi += f;
-                            buf.force[j - lo] -= f;
+                            bforce[j - lo] -= f;
                         }
                     }
-                    buf.force[i - lo] += fi;
-                    buf.torque[i - lo] += ti;
+                    bforce[i - lo] += fi;
+                    btorque[i - lo] += ti;
                 }
                 stats
             })
             .collect();
         drop(shear_touch);
+        drop(targets);
         let t1 = Instant::now();
         self.timers.pairs += (t1 - t0).as_secs_f64();
 
@@ -570,6 +625,7 @@ impl Dem {
         let t = self.time;
         let vdw = long_range.van_der_waals;
         let p = &self.particles;
+        let settings = &self.settings;
         // one task per wall; the counters are summed and maximised in wall order after
         let per_wall: Vec<(usize, f64)> = self
             .walls
@@ -631,22 +687,10 @@ impl Dem {
         let t2 = Instant::now();
         self.timers.walls += (t2 - t1).as_secs_f64();
 
-        // Per particle: gravity + the pair buffers in block order + the walls in wall order;
-        // then the closing half-kick.
-        let blocks = &self.blocks;
+        // Per particle: (the body force + block 0's pairs, already there) + the other blocks'
+        // buffers in block order + the walls in wall order; then the closing half-kick.
+        let blocks = &self.blocks[1..];
         let walls = &self.wall_contacts;
-        let gravity = settings.gravity_at(self.time);
-        let external = &self.external_force[..];
-        if !external.is_empty() && external.len() != self.particles.len() {
-            return Err(Error::input(
-                "external_force",
-                external.len(),
-                format!(
-                    "one force per particle is needed ({})",
-                    self.particles.len()
-                ),
-            ));
-        }
         let p = &mut self.particles;
         let chunk = step_chunk(p.len());
         (
@@ -660,19 +704,6 @@ impl Dem {
             .for_each(|(c, (force, torque, v, w))| {
                 let lo = c * chunk;
                 let hi = lo + force.len();
-                let m = &p.mass[lo..hi];
-                if external.is_empty() {
-                    for o in 0..force.len() {
-                        force[o] = m[o] * gravity;
-                        torque[o] = Vec3::ZERO;
-                    }
-                } else {
-                    let ext = &external[lo..hi];
-                    for o in 0..force.len() {
-                        force[o] = m[o] * gravity + ext[o];
-                        torque[o] = Vec3::ZERO;
-                    }
-                }
                 for b in blocks {
                     let (a, z) = (lo.max(b.lo), hi.min(b.lo + b.force.len()));
                     for i in a..z {
@@ -732,6 +763,28 @@ fn inside(domain: &Domain, margin: f64, x: Vec3, v: Vec3) -> bool {
             | ((x[k] >= domain.lo[k] - margin) & (x[k] <= domain.hi[k] + margin));
     }
     ok
+}
+
+/// Where one block of the pair loop adds its forces: the particles' own arrays (block 0),
+/// else its buffer from particle `lo` on; and its scratch.
+struct Target<'a> {
+    lo: usize,
+    force: Option<(&'a mut [Vec3], &'a mut [Vec3])>,
+    buffer: (&'a mut Vec<Vec3>, &'a mut Vec<Vec3>),
+    found: &'a mut Vec<(u32, u32)>,
+    parted: &'a mut Vec<u32>,
+}
+
+/// The external forces are one per particle, or none.
+fn check_external(external: &[Vec3], n: usize) -> Result<()> {
+    if !external.is_empty() && external.len() != n {
+        return Err(Error::input(
+            "external_force",
+            external.len(),
+            format!("one force per particle is needed ({n})"),
+        ));
+    }
+    Ok(())
 }
 
 /// Per-block mutable pieces of the entry arrays.
