@@ -318,60 +318,12 @@ pub struct PairBlock<'a> {
     pub parted: &'a mut Vec<u32>,
 }
 
-/// Pass 1 over rows `rows`, row by row: writes the touching entries as (row, entry) to `found` and the
-/// entries (from `base`) that stopped touching to `parted`, sets the touching flags; returns
-/// how many of each, and how many contacts began. No branch depends on the outcome of a
+/// Pass 1 over rows `rows`, as one loop over their entries: writes the touching entries as
+/// (row, entry) to `found` and the entries (from `base`) that stopped touching to `parted`,
+/// sets the touching flags; returns how many of each, and how many contacts began. No branch depends on the outcome of a
 /// test. `found` and `parted` must hold as many items as the rows have entries.
 #[inline(always)]
 fn test_rows<const PERIODIC: bool>(
-    p: &PairState,
-    rows: std::ops::Range<usize>,
-    base: usize,
-    touching: &mut [bool],
-    found: &mut [(u32, u32)],
-    parted: &mut [u32],
-) -> (usize, usize, u64) {
-    let (offsets, position, radius) = (p.offsets, p.position, p.radius);
-    let entries = (offsets[rows.end] - offsets[rows.start]) as usize;
-    assert!(found.len() >= entries && parted.len() >= entries);
-    let (mut count, mut gone, mut collisions) = (0usize, 0usize, 0u64);
-    for i in rows {
-        let (a, z) = (offsets[i] as usize, offsets[i + 1] as usize);
-        let (xi, ri) = (position[i], radius[i]);
-        let flags = &mut touching[a - base..z - base];
-        for (k, (&j, flag)) in p.neighbours[a..z].iter().zip(flags.iter_mut()).enumerate() {
-            let j = j as usize;
-            debug_assert!(j < position.len() && j < radius.len());
-            // SAFETY: every neighbour index is a particle slot (the list is built from
-            // these arrays), and `found`, `parted` hold at least `entries` items (asserted)
-            unsafe {
-                let rsum = ri + *radius.get_unchecked(j);
-                let xj = *position.get_unchecked(j);
-                let d = if PERIODIC {
-                    p.domain.separation(xi, xj)
-                } else {
-                    xi - xj
-                };
-                let touch = d.length_squared() < rsum * rsum;
-                let was = *flag;
-                *found.get_unchecked_mut(count) = (i as u32, (a + k) as u32);
-                count += touch as usize;
-                *parted.get_unchecked_mut(gone) = (a + k - base) as u32;
-                gone += (was & !touch) as usize;
-                collisions += (touch & !was) as u64;
-                *flag = touch;
-            }
-        }
-    }
-    (count, gone, collisions)
-}
-
-/// Pass 1 over rows `rows` as one loop over their entries (see [`test_rows`]): writes the touching entries as (row, entry) to `found` and the
-/// entries (from `base`) that stopped touching to `parted`, sets the touching flags; returns
-/// how many of each, and how many contacts began. No branch depends on the outcome of a
-/// test. `found` and `parted` must hold as many items as the rows have entries.
-#[inline(always)]
-fn test_entries<const PERIODIC: bool>(
     p: &PairState,
     rows: std::ops::Range<usize>,
     base: usize,
@@ -387,8 +339,10 @@ fn test_entries<const PERIODIC: bool>(
     let last = offsets[rows.end] as usize;
     let rows_of = &p.owner[first..last];
     let flags = &mut touching[first - base..last - base];
-    // one flat loop over the entries (rows are short: a loop per row costs more than the
-    // reload of the row's particle)
+    // one loop over the entries, not one per row: rows are short (about one entry in a
+    // falling lattice, 4.4 in a settled bed), and the exit of a loop per row is a branch
+    // mispredicted about once a row (measured: 0.61 s against 0.87 s of pairs in 3000
+    // steps of the peer's settle-20k; no difference beyond the noise in its dense bed)
     for (k, ((&j, &i), flag)) in p.neighbours[first..last]
         .iter()
         .zip(rows_of)
@@ -425,10 +379,6 @@ fn test_entries<const PERIODIC: bool>(
 /// lanes, few enough that the slice's particles stay in the first-level cache.
 const ROWS: usize = 64;
 
-/// Mean entries per row above which pass 1 loops row by row (the peer benchmark's beds:
-/// 0.3 to 1.4 entries per row in the falling lattice, 4.4 in the settled bed).
-const LONG_ROWS: usize = 4;
-
 /// The contacts of rows `rows` into `out`; counters into `stats`.
 #[inline(always)]
 fn contacts_in_rows<L: NormalLaw, const PERIODIC: bool>(
@@ -453,15 +403,14 @@ fn contacts_in_rows<L: NormalLaw, const PERIODIC: bool>(
         let (first, last) = (offsets[r0] as usize, offsets[r1] as usize);
         out.found.resize(last - first, (0, 0));
         out.parted.resize(last - first, 0);
-        // Short rows (a loose packing) cost a mispredicted loop exit each in a loop per
-        // row; long ones (a dense bed) go faster that way than with the row of every entry
-        // loaded. Same result either way.
-        let (found, parted) = (&mut out.found[..], &mut out.parted[..]);
-        let (count, parted, collisions) = if last - first > LONG_ROWS * (r1 - r0) {
-            test_rows::<PERIODIC>(p, r0..r1, out.base, out.touching, found, parted)
-        } else {
-            test_entries::<PERIODIC>(p, r0..r1, out.base, out.touching, found, parted)
-        };
+        let (count, parted, collisions) = test_rows::<PERIODIC>(
+            p,
+            r0..r1,
+            out.base,
+            out.touching,
+            &mut out.found[..],
+            &mut out.parted[..],
+        );
         stats.collisions += collisions;
         for &k in &out.parted[..parted] {
             out.shear[k as usize] = Vec3::ZERO;
@@ -768,24 +717,6 @@ mod tests {
                 }
                 (shear, touching, force, torque, stats)
             };
-            // pass 1 row by row and as one loop over the entries: the same outcome
-            let pass1 = |by_rows: bool| {
-                let mut touching = list.touching.clone();
-                let entries = list.len();
-                let (mut found, mut parted) = (vec![(0, 0); entries], vec![0; entries]);
-                let counts = if by_rows {
-                    test_rows::<false>(&state, 0..n, 0, &mut touching, &mut found, &mut parted)
-                } else {
-                    test_entries::<false>(&state, 0..n, 0, &mut touching, &mut found, &mut parted)
-                };
-                found.truncate(counts.0);
-                parted.truncate(counts.1);
-                (counts, touching, found, parted)
-            };
-            let by_rows = pass1(true);
-            assert_eq!(by_rows, pass1(false));
-            assert!(by_rows.0.1 > 0 && by_rows.0.2 > 0, "{:?}", by_rows.0);
-
             let vector = run(true);
             let baseline = run(false);
             let bits = |v: &[Vec3]| {
