@@ -299,6 +299,21 @@ pub fn contact_force<L: NormalLaw>(
     (f_normal + f_t, f_t)
 }
 
+/// The peer benchmark's linear law (../shared/peers/dem/: kn = 1000 N/m, e = 0.9,
+/// kt = 2/7 kn, gamma_t = gamma_n / 2), for tests.
+#[cfg(test)]
+pub(crate) fn peer_linear_law() -> LinearSpringDashpot {
+    LinearSpringDashpot::new(
+        1000.0,
+        LinearDamping::Restitution {
+            restitution: 0.9,
+            beta: damping_ratio_for_restitution(0.9),
+        },
+        2.0 / 7.0,
+        0.5,
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -308,15 +323,7 @@ mod tests {
     #[test]
     fn restitution_damping_matches_peer_parameters() {
         let m = 2500.0 * std::f64::consts::PI / 6.0 * 1e-9;
-        let law = LinearSpringDashpot::new(
-            1000.0,
-            LinearDamping::Restitution {
-                restitution: 0.9,
-                beta: damping_ratio_for_restitution(0.9),
-            },
-            2.0 / 7.0,
-            0.5,
-        );
+        let law = peer_linear_law();
         let gamma = law.eta(m / 2.0) / (m / 2.0);
         assert!((gamma - 2620.351748).abs() < 1e-5, "{gamma}");
         let tc = law.contact_time(m / 2.0).unwrap();

@@ -7,8 +7,11 @@
 //! v += F/m dt/2, w += T/I dt/2.
 //!
 //! Parallel and deterministic: the pair loop runs over as many contiguous row blocks as there
-//! are rayon threads, each accumulating into its own buffer; buffers are summed per particle in
-//! block order. Other reductions use fixed chunks. Same input and thread count, same bits.
+//! are rayon threads, the first accumulating into the particles' forces (set to the body
+//! forces after the opening kick), each other one into its own buffer; buffers are summed per
+//! particle in block order. The contacts themselves are computed four at a time
+//! ([`crate::lanes`]). Other reductions use fixed chunks. Same input and thread count, same
+//! bits.
 
 use crate::contact::{ContactKinematics, ContactModel, NormalLaw, contact_force};
 use crate::lanes::{self, PairBlock, PairState};

@@ -534,27 +534,12 @@ pub fn contacts<L: NormalLaw, const PERIODIC: bool>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::contact::{
-        ContactKinematics, Hertz, LinearDamping, LinearSpringDashpot, contact_force,
-        damping_ratio_for_restitution,
-    };
+    use crate::contact::{ContactKinematics, Hertz, contact_force, peer_linear_law};
     use crate::long_range::LongRange;
     use crate::neighbour::NeighbourList;
     use crate::particles::Particles;
     use rand::{Rng, SeedableRng};
     use rand_xoshiro::Xoshiro256PlusPlus;
-
-    fn linear() -> LinearSpringDashpot {
-        LinearSpringDashpot::new(
-            1000.0,
-            LinearDamping::Restitution {
-                restitution: 0.9,
-                beta: damping_ratio_for_restitution(0.9),
-            },
-            2.0 / 7.0,
-            0.5,
-        )
-    }
 
     fn random_vec(rng: &mut Xoshiro256PlusPlus, scale: f64) -> Vec3 {
         Vec3::new(
@@ -626,7 +611,7 @@ mod tests {
 
     #[test]
     fn linear_lanes_give_the_scalar_laws_bits() {
-        lanes_match_scalar(linear(), 1.6e-6);
+        lanes_match_scalar(peer_linear_law(), 1.6e-6);
     }
 
     #[test]
@@ -680,7 +665,7 @@ mod tests {
                     *s = random_vec(&mut rng, 1e-6);
                 }
             }
-            let law = linear();
+            let law = peer_linear_law();
             let state = PairState {
                 domain,
                 dt: 1.6e-6,
