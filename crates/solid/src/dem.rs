@@ -99,8 +99,8 @@ struct BlockBuffer {
     lo: usize,
     force: Vec<Vec3>,
     torque: Vec<Vec3>,
-    /// scratch of the pair passes: touching (row, entry), and entries that parted
-    found: Vec<(u32, u32)>,
+    /// scratch of the pair passes: touching entries, and entries that parted
+    found: Vec<u32>,
     parted: Vec<u32>,
 }
 
@@ -202,13 +202,13 @@ impl Dem {
         check_external(&self.external_force, self.particles.len())?;
         let gravity = self.settings.gravity_at(self.time);
         let p = &mut self.particles;
-        for i in 0..p.len() {
-            p.force[i] = p.mass[i] * gravity;
-            if let Some(e) = self.external_force.get(i) {
-                p.force[i] += *e;
-            }
-            p.torque[i] = Vec3::ZERO;
-        }
+        set_body_forces(
+            &mut p.force,
+            &mut p.torque,
+            &p.mass,
+            &self.external_force,
+            gravity,
+        );
         self.compute_forces(0.0)
     }
 
@@ -272,11 +272,12 @@ impl Dem {
         let reference = &self.list.reference;
         let n = p.len();
         let chunk = step_chunk(n);
-        // kick, drift, and per chunk: first bad particle, whether the list is stale
+        let periodic = domain.any_periodic();
         // the body force at the end of the step, where the pairs will add to it
         let gravity = self.settings.gravity_at((self.steps + 1) as f64 * dt);
         let external = &self.external_force[..];
         check_external(external, n)?;
+        // kick, drift, body forces, and per chunk: first bad particle, whether the list is stale
         let checks: Vec<(Option<usize>, bool)> = (
             p.position.par_chunks_mut(chunk),
             p.velocity.par_chunks_mut(chunk),
@@ -299,12 +300,9 @@ impl Dem {
                 } else {
                     &[]
                 };
-                let periodic = domain.any_periodic();
                 for o in 0..x.len() {
                     v[o] += (half * inv_m[o]) * f[o];
                     w[o] += (half * inv_i[o]) * t[o];
-                    f[o] = m[o] * gravity;
-                    t[o] = Vec3::ZERO;
                     x[o] = if periodic {
                         domain.wrap(x[o] + dt * v[o])
                     } else {
@@ -320,11 +318,12 @@ impl Dem {
                     };
                     moved = moved.max(d.length_squared());
                 }
-                if !external.is_empty() {
-                    for (f, e) in f.iter_mut().zip(&external[lo..lo + x.len()]) {
-                        *f += *e;
-                    }
-                }
+                let ext = if external.is_empty() {
+                    external
+                } else {
+                    &external[lo..lo + x.len()]
+                };
+                set_body_forces(f, t, m, ext, gravity);
                 let bad = if all_inside {
                     None
                 } else {
@@ -440,32 +439,50 @@ impl Dem {
             (&radius[..], &mass[..], &sqrt_mass[..], &charge[..]);
         let offsets = &self.list.offsets;
         let neighbours = &self.list.neighbours;
-        let owner = &self.list.owner;
+        let state = PairState {
+            domain,
+            dt,
+            friction,
+            position,
+            velocity,
+            omega,
+            radius,
+            mass,
+            sqrt_mass,
+            offsets,
+            neighbours,
+            owner: &self.list.owner,
+        };
         // Block 0 adds straight into the particles' forces (which hold the body forces), the
-        // others into buffers summed after.
+        // others into buffers (from their first row on) summed after.
+        let mut particle_arrays = Some((&mut force[..], &mut torque[..]));
         let mut targets: Vec<Target> = Vec::with_capacity(blocks);
         for (b, buf) in self.blocks.iter_mut().enumerate() {
-            let lo = bounds[b];
-            buf.lo = lo;
+            let first_row = bounds[b];
+            buf.lo = first_row;
             buf.force.clear();
             buf.torque.clear();
-            if b > 0 {
-                let top = (lo..bounds[b + 1])
-                    .filter(|&i| offsets[i + 1] > offsets[i])
-                    .map(|i| neighbours[offsets[i + 1] as usize - 1] as usize + 1)
-                    .fold(bounds[b + 1], usize::max);
-                buf.force.resize(top - lo, Vec3::ZERO);
-                buf.torque.resize(top - lo, Vec3::ZERO);
-            }
+            let (lo, force, torque) = match particle_arrays.take() {
+                Some((f, t)) => (0, f, t),
+                None => {
+                    let top = (first_row..bounds[b + 1])
+                        .filter(|&i| offsets[i + 1] > offsets[i])
+                        .map(|i| neighbours[offsets[i + 1] as usize - 1] as usize + 1)
+                        .fold(bounds[b + 1], usize::max);
+                    buf.force.resize(top - first_row, Vec3::ZERO);
+                    buf.torque.resize(top - first_row, Vec3::ZERO);
+                    (first_row, &mut buf.force[..], &mut buf.torque[..])
+                }
+            };
             targets.push(Target {
+                first_row,
                 lo,
-                force: None,
+                force,
+                torque,
                 found: &mut buf.found,
                 parted: &mut buf.parted,
-                buffer: (&mut buf.force, &mut buf.torque),
             });
         }
-        targets[0].force = Some((&mut force[..], &mut torque[..]));
         let mut shear_touch = split_blocks(
             offsets,
             &bounds,
@@ -479,33 +496,12 @@ impl Dem {
             .enumerate()
             .map(|(b, (target, (shear, touching)))| {
                 let hi = bounds[b + 1];
-                let base = offsets[bounds[b]] as usize;
+                let first_row = target.first_row;
+                let base = offsets[first_row] as usize;
                 // where this block adds: index = particle slot - lo
-                let (lo, bforce, btorque) = match &mut target.force {
-                    Some((f, t)) => (0, &mut **f, &mut **t),
-                    None => (
-                        target.lo,
-                        &mut target.buffer.0[..],
-                        &mut target.buffer.1[..],
-                    ),
-                };
-                let first_row = target.lo;
+                let (lo, bforce, btorque) = (target.lo, &mut *target.force, &mut *target.torque);
                 let mut stats = ContactStats::default();
                 if !long_active {
-                    let state = PairState {
-                        domain,
-                        dt,
-                        friction,
-                        position,
-                        velocity,
-                        omega,
-                        radius,
-                        mass,
-                        sqrt_mass,
-                        offsets,
-                        neighbours,
-                        owner,
-                    };
                     let mut out = PairBlock {
                         lo,
                         base,
@@ -628,7 +624,6 @@ impl Dem {
         let t = self.time;
         let vdw = long_range.van_der_waals;
         let p = &self.particles;
-        let settings = &self.settings;
         // one task per wall; the counters are summed and maximised in wall order after
         let per_wall: Vec<(usize, f64)> = self
             .walls
@@ -768,14 +763,34 @@ fn inside(domain: &Domain, margin: f64, x: Vec3, v: Vec3) -> bool {
     ok
 }
 
-/// Where one block of the pair loop adds its forces: the particles' own arrays (block 0),
-/// else its buffer from particle `lo` on; and its scratch.
+/// One block of the pair loop: its first row, where it adds its forces and torques (the
+/// particles' own arrays for block 0, else its buffer; index = slot - `lo`), its scratch.
 struct Target<'a> {
+    first_row: usize,
     lo: usize,
-    force: Option<(&'a mut [Vec3], &'a mut [Vec3])>,
-    buffer: (&'a mut Vec<Vec3>, &'a mut Vec<Vec3>),
-    found: &'a mut Vec<(u32, u32)>,
+    force: &'a mut [Vec3],
+    torque: &'a mut [Vec3],
+    found: &'a mut Vec<u32>,
     parted: &'a mut Vec<u32>,
+}
+
+/// force = m gravity (+ the external force, if any), torque = 0: the body forces the
+/// contacts are added to.
+#[inline(always)]
+fn set_body_forces(
+    force: &mut [Vec3],
+    torque: &mut [Vec3],
+    mass: &[f64],
+    external: &[Vec3],
+    gravity: Vec3,
+) {
+    for (f, &m) in force.iter_mut().zip(mass) {
+        *f = m * gravity;
+    }
+    for (f, &e) in force.iter_mut().zip(external) {
+        *f += e;
+    }
+    torque.fill(Vec3::ZERO);
 }
 
 /// The external forces are one per particle, or none.

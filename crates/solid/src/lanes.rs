@@ -5,7 +5,8 @@
 //! core waits on that chain, and the test whether an entry of the Verlet list touches at all
 //! is a branch it cannot predict in a dense bed. So the pair loop runs in two passes over a
 //! slice of rows: the first tests every entry (no branch on the outcome) and collects the
-//! touching ones; the second computes those four at a time, lane by lane the very
+//! touching ones; the second computes those four at a time (the lanes are what pays: the
+//! two passes with the contacts still one at a time were slower than one), lane by lane the very
 //! operations of [`crate::contact::contact_force`] (same formulas, same order, no fused
 //! multiply-add), so each lane's force has the bits the scalar law gives (tested). The
 //! sums into the particles' buffers then run lane by lane in list order.
@@ -277,7 +278,8 @@ pub fn contact_force_lanes<L: NormalLaw>(
     let slides = ft_sq.gt(limit * limit);
     let capped = nonzero.and(kt.gt(F4::splat(0.0)));
     let scale = limit / ft_sq.sqrt();
-    let s_capped = (s + damp.over(kt)).scale(scale) - damp.over(kt);
+    let back = damp.over(kt);
+    let s_capped = (s + back).scale(scale) - back;
     let f_capped = capped.select3(f_t.scale(scale), V4::ZERO);
     *xi = slides.and(capped).select3(s_capped, s);
     let f_t = slides.select3(f_capped, f_t);
@@ -312,31 +314,30 @@ pub struct PairBlock<'a> {
     pub touching: &'a mut [bool],
     pub force: &'a mut [Vec3],
     pub torque: &'a mut [Vec3],
-    /// scratch: the touching entries of a slice of rows, (row, entry)
-    pub found: &'a mut Vec<(u32, u32)>,
+    /// scratch: the touching entries of a slice of rows
+    pub found: &'a mut Vec<u32>,
     /// scratch: the entries (from `base`) whose pair stopped touching
     pub parted: &'a mut Vec<u32>,
 }
 
-/// Pass 1 over rows `rows`, as one loop over their entries: writes the touching entries as
-/// (row, entry) to `found` and the entries (from `base`) that stopped touching to `parted`,
-/// sets the touching flags; returns how many of each, and how many contacts began. No branch depends on the outcome of a
-/// test. `found` and `parted` must hold as many items as the rows have entries.
+/// Pass 1 over rows `rows`, as one loop over their entries: writes the touching entries to
+/// `found` and the entries (from `base`) that stopped touching to `parted`, sets the
+/// touching flags; returns how many of each, and how many contacts began. No branch depends
+/// on the outcome of a test. `found` and `parted` must hold as many items as the rows have
+/// entries.
 #[inline(always)]
 fn test_rows<const PERIODIC: bool>(
     p: &PairState,
     rows: std::ops::Range<usize>,
     base: usize,
     touching: &mut [bool],
-    found: &mut [(u32, u32)],
+    found: &mut [u32],
     parted: &mut [u32],
 ) -> (usize, usize, u64) {
     let (offsets, position, radius) = (p.offsets, p.position, p.radius);
-    let entries = (offsets[rows.end] - offsets[rows.start]) as usize;
-    assert!(found.len() >= entries && parted.len() >= entries);
+    let (first, last) = (offsets[rows.start] as usize, offsets[rows.end] as usize);
+    assert!(found.len() >= last - first && parted.len() >= last - first);
     let (mut count, mut gone, mut collisions) = (0usize, 0usize, 0u64);
-    let first = offsets[rows.start] as usize;
-    let last = offsets[rows.end] as usize;
     let rows_of = &p.owner[first..last];
     let flags = &mut touching[first - base..last - base];
     // one loop over the entries, not one per row: rows are short (about one entry in a
@@ -364,7 +365,7 @@ fn test_rows<const PERIODIC: bool>(
             };
             let touch = d.length_squared() < rsum * rsum;
             let was = *flag;
-            *found.get_unchecked_mut(count) = (i as u32, e as u32);
+            *found.get_unchecked_mut(count) = e as u32;
             count += touch as usize;
             *parted.get_unchecked_mut(gone) = (e - base) as u32;
             gone += (was & !touch) as usize;
@@ -376,7 +377,8 @@ fn test_rows<const PERIODIC: bool>(
 }
 
 /// Rows tested before their touching entries are computed: enough contacts to fill the
-/// lanes, few enough that the slice's particles stay in the first-level cache.
+/// lanes many times over, few enough that the slice's particles are still cached when
+/// pass 2 reads them (chosen, not tuned).
 const ROWS: usize = 64;
 
 /// The contacts of rows `rows` into `out`; counters into `stats`.
@@ -401,7 +403,7 @@ fn contacts_in_rows<L: NormalLaw, const PERIODIC: bool>(
         let r1 = (r0 + ROWS).min(rows.end);
         // Pass 1: which entries touch; flags, collision count, springs of pairs that parted.
         let (first, last) = (offsets[r0] as usize, offsets[r1] as usize);
-        out.found.resize(last - first, (0, 0));
+        out.found.resize(last - first, 0);
         out.parted.resize(last - first, 0);
         let (count, parted, collisions) = test_rows::<PERIODIC>(
             p,
@@ -419,10 +421,10 @@ fn contacts_in_rows<L: NormalLaw, const PERIODIC: bool>(
         // Pass 2: the touching entries, four at a time (the last group padded with its
         // first contact, whose lanes are computed and dropped).
         for group in out.found[..count].chunks(4) {
-            let pick = |l: usize| group[if l < group.len() { l } else { 0 }];
-            let i: [usize; 4] = std::array::from_fn(|l| pick(l).0 as usize);
-            let e: [usize; 4] = std::array::from_fn(|l| pick(l).1 as usize);
-            let j: [usize; 4] = std::array::from_fn(|l| neighbours[e[l]] as usize);
+            let e: [usize; 4] =
+                std::array::from_fn(|l| group[if l < group.len() { l } else { 0 }] as usize);
+            let i: [usize; 4] = e.map(|e| p.owner[e] as usize);
+            let j: [usize; 4] = e.map(|e| neighbours[e] as usize);
             let d = V4::gather(|l| separation(p.position[i[l]], p.position[j[l]]));
             let ri = F4(i.map(|a| p.radius[a]));
             let rj = F4(j.map(|a| p.radius[a]));
