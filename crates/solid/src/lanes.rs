@@ -320,19 +320,48 @@ pub struct PairBlock<'a> {
     pub parted: &'a mut Vec<u32>,
 }
 
+/// Asks the CPU to bring the cache line at `at` into its caches: a hint, no load, so any
+/// address will do (nothing is read, nothing can fault).
+#[inline(always)]
+fn prefetch<T>(at: *const T) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: a prefetch reads no memory; SSE is part of the x86-64 baseline
+    #[allow(unused_unsafe)]
+    unsafe {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        _mm_prefetch::<_MM_HINT_T0>(at as *const i8)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = at;
+}
+
+/// From this many particles on, the pair passes prefetch what they will read: below it a
+/// bed's arrays and list stay in the last-level cache and the prefetches only cost
+/// instructions (dense-20k pairs 4-8 % slower with them), above it they hide the memory
+/// latency (dense-100k pairs 8.6 -> 6.9 s, one thread; docs/performance.md). Chosen between
+/// the two measured sizes, not tuned.
+pub const PREFETCH_FROM: usize = 50_000;
+
+/// Entries ahead of the one being tested whose partner's position and radius pass 1 asks
+/// for (about five rows of a settled bed; chosen, not tuned).
+const AHEAD: usize = 24;
+
 /// Pass 1 over rows `rows`, as one loop over their entries: writes the touching entries to
 /// `found` and the entries (from `base`) that stopped touching to `parted`, sets the
 /// touching flags; returns how many of each, and how many contacts began. No branch depends
 /// on the outcome of a test. `found` and `parted` must hold as many items as the rows have
-/// entries.
+/// entries. With `FAR` it prefetches, for every entry, the partner's position and radius
+/// [`AHEAD`] entries on, and the partner's velocity, angular velocity and slots in
+/// `sums` (force and torque, indexed by particle) that pass 2 reads if the pair touches.
 #[inline(always)]
-fn test_rows<const PERIODIC: bool>(
+fn test_rows<const PERIODIC: bool, const FAR: bool>(
     p: &PairState,
     rows: std::ops::Range<usize>,
     base: usize,
     touching: &mut [bool],
     found: &mut [u32],
     parted: &mut [u32],
+    sums: [*const Vec3; 2],
 ) -> (usize, usize, u64) {
     let (offsets, position, radius) = (p.offsets, p.position, p.radius);
     let (first, last) = (offsets[rows.start] as usize, offsets[rows.end] as usize);
@@ -364,6 +393,16 @@ fn test_rows<const PERIODIC: bool>(
                 xi - xj
             };
             let touch = d.length_squared() < rsum * rsum;
+            if FAR {
+                let ahead = (e + AHEAD).min(p.neighbours.len() - 1);
+                let far = *p.neighbours.get_unchecked(ahead) as usize;
+                prefetch(position.as_ptr().wrapping_add(far));
+                prefetch(radius.as_ptr().wrapping_add(far));
+                prefetch(p.velocity.as_ptr().wrapping_add(j));
+                prefetch(p.omega.as_ptr().wrapping_add(j));
+                prefetch(sums[0].wrapping_add(j));
+                prefetch(sums[1].wrapping_add(j));
+            }
             let was = *flag;
             *found.get_unchecked_mut(count) = e as u32;
             count += touch as usize;
@@ -383,7 +422,7 @@ const ROWS: usize = 64;
 
 /// The contacts of rows `rows` into `out`; counters into `stats`.
 #[inline(always)]
-fn contacts_in_rows<L: NormalLaw, const PERIODIC: bool>(
+fn contacts_in_rows<L: NormalLaw, const PERIODIC: bool, const FAR: bool>(
     law: &L,
     p: &PairState,
     rows: std::ops::Range<usize>,
@@ -405,13 +444,18 @@ fn contacts_in_rows<L: NormalLaw, const PERIODIC: bool>(
         let (first, last) = (offsets[r0] as usize, offsets[r1] as usize);
         out.found.resize(last - first, 0);
         out.parted.resize(last - first, 0);
-        let (count, parted, collisions) = test_rows::<PERIODIC>(
+        let (count, parted, collisions) = test_rows::<PERIODIC, FAR>(
             p,
             r0..r1,
             out.base,
             out.touching,
             &mut out.found[..],
             &mut out.parted[..],
+            // the buffers as if indexed from particle 0 (only ever prefetched from)
+            [
+                out.force.as_ptr().wrapping_sub(out.lo),
+                out.torque.as_ptr().wrapping_sub(out.lo),
+            ],
         );
         stats.collisions += collisions;
         for &k in &out.parted[..parted] {
@@ -487,14 +531,14 @@ fn contacts_in_rows<L: NormalLaw, const PERIODIC: bool>(
 /// The CPU must support AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn contacts_avx2<L: NormalLaw, const PERIODIC: bool>(
+unsafe fn contacts_avx2<L: NormalLaw, const PERIODIC: bool, const FAR: bool>(
     law: &L,
     p: &PairState,
     rows: std::ops::Range<usize>,
     out: &mut PairBlock,
     stats: &mut ContactStats,
 ) {
-    contacts_in_rows::<L, PERIODIC>(law, p, rows, out, stats)
+    contacts_in_rows::<L, PERIODIC, FAR>(law, p, rows, out, stats)
 }
 
 /// Whether the AVX2 build of the pair passes runs (`GRANFLOW_ISA=baseline` forbids it).
@@ -514,9 +558,24 @@ pub fn use_avx2() -> bool {
 
 /// The contact forces of the touching entries of rows `rows` (particles without long-range
 /// forces): added to the block's buffers, springs and flags updated, counters into `stats`.
-/// `avx2` picks the AVX2 build (same bits; the caller checks the CPU with [`use_avx2`]).
+/// `avx2` picks the AVX2 build (same bits; the caller checks the CPU with [`use_avx2`]);
+/// from [`PREFETCH_FROM`] particles on the passes prefetch (same bits too).
 pub fn contacts<L: NormalLaw, const PERIODIC: bool>(
     avx2: bool,
+    law: &L,
+    p: &PairState,
+    rows: std::ops::Range<usize>,
+    out: &mut PairBlock,
+    stats: &mut ContactStats,
+) {
+    let far = p.position.len() >= PREFETCH_FROM;
+    contacts_with::<L, PERIODIC>(avx2, far, law, p, rows, out, stats)
+}
+
+/// [`contacts`] with the prefetching chosen by `far`.
+fn contacts_with<L: NormalLaw, const PERIODIC: bool>(
+    avx2: bool,
+    far: bool,
     law: &L,
     p: &PairState,
     rows: std::ops::Range<usize>,
@@ -526,11 +585,19 @@ pub fn contacts<L: NormalLaw, const PERIODIC: bool>(
     #[cfg(target_arch = "x86_64")]
     if avx2 && use_avx2() {
         // SAFETY: the CPU has AVX2 (checked just above)
-        unsafe { contacts_avx2::<L, PERIODIC>(law, p, rows, out, stats) };
+        unsafe {
+            match far {
+                true => contacts_avx2::<L, PERIODIC, true>(law, p, rows, out, stats),
+                false => contacts_avx2::<L, PERIODIC, false>(law, p, rows, out, stats),
+            }
+        };
         return;
     }
     let _ = avx2;
-    contacts_in_rows::<L, PERIODIC>(law, p, rows, out, stats)
+    match far {
+        true => contacts_in_rows::<L, PERIODIC, true>(law, p, rows, out, stats),
+        false => contacts_in_rows::<L, PERIODIC, false>(law, p, rows, out, stats),
+    }
 }
 
 #[cfg(test)]
@@ -621,8 +688,9 @@ mod tests {
         lanes_match_scalar(Hertz::new(5e6, 0.3, 0.8, 0.5), 1e-6);
     }
 
-    /// A random dense packing: the pair passes compiled for AVX2 and for the baseline give
-    /// the same forces, torques, springs and flags to the bit, and the same counters; and
+    /// A random dense packing: the pair passes compiled for AVX2 and for the baseline, with
+    /// and without prefetching, give the same forces, torques, springs and flags to the bit,
+    /// and the same counters; and
     /// both agree with a plain scalar loop over the list to round-off of the summation order
     /// (relative 1e-12 of the largest force).
     #[test]
@@ -682,7 +750,7 @@ mod tests {
                 neighbours: &list.neighbours,
                 owner: &list.owner,
             };
-            let run = |avx2: bool| {
+            let run = |avx2: bool, far: bool| {
                 let (mut shear, mut touching) = (list.shear.clone(), list.touching.clone());
                 let (mut force, mut torque) = (vec![Vec3::ZERO; n], vec![Vec3::ZERO; n]);
                 let (mut found, mut parted) = (Vec::new(), Vec::new());
@@ -698,24 +766,27 @@ mod tests {
                     parted: &mut parted,
                 };
                 if periodic {
-                    contacts::<_, true>(avx2, &law, &state, 0..n, &mut out, &mut stats);
+                    contacts_with::<_, true>(avx2, far, &law, &state, 0..n, &mut out, &mut stats);
                 } else {
-                    contacts::<_, false>(avx2, &law, &state, 0..n, &mut out, &mut stats);
+                    contacts_with::<_, false>(avx2, far, &law, &state, 0..n, &mut out, &mut stats);
                 }
                 (shear, touching, force, torque, stats)
             };
-            let vector = run(true);
-            let baseline = run(false);
+            let baseline = run(false, false);
             let bits = |v: &[Vec3]| {
                 v.iter()
                     .flat_map(|a| a.to_array().map(f64::to_bits))
                     .collect::<Vec<_>>()
             };
-            assert_eq!(bits(&vector.0), bits(&baseline.0));
-            assert_eq!(vector.1, baseline.1);
-            assert_eq!(bits(&vector.2), bits(&baseline.2));
-            assert_eq!(bits(&vector.3), bits(&baseline.3));
-            assert_eq!(vector.4, baseline.4);
+            for (avx2, far) in [(true, false), (false, true), (true, true)] {
+                let other = run(avx2, far);
+                assert_eq!(bits(&other.0), bits(&baseline.0), "avx2 {avx2} far {far}");
+                assert_eq!(other.1, baseline.1);
+                assert_eq!(bits(&other.2), bits(&baseline.2));
+                assert_eq!(bits(&other.3), bits(&baseline.3));
+                assert_eq!(other.4, baseline.4);
+            }
+            let vector = run(true, false);
             assert!(vector.4.contacts > n, "{} contacts", vector.4.contacts);
 
             // the plain loop: every entry in order, the scalar law
