@@ -190,12 +190,9 @@ impl Dem {
 
     /// Forces at the current state; call once before the first step.
     pub fn initialize(&mut self) -> Result<()> {
-        let domain = self.settings.domain;
-        let margin = self.escape_margin;
+        let fence = Fence::new(&self.settings.domain, self.escape_margin);
         let p = &self.particles;
-        if let Some(i) =
-            (0..p.len()).find(|&i| !inside(&domain, margin, p.position[i], p.velocity[i]))
-        {
+        if let Some(i) = (0..p.len()).find(|&i| !fence.holds(p.position[i], p.velocity[i])) {
             return Err(self.escape_error(i));
         }
         self.rebuild_lists();
@@ -209,7 +206,8 @@ impl Dem {
             &self.external_force,
             gravity,
         );
-        self.compute_forces(0.0)
+        self.contact_forces();
+        self.close(0.0)
     }
 
     fn rebuild_lists(&mut self) {
@@ -261,11 +259,19 @@ impl Dem {
 
     /// One velocity-Verlet step of dt.
     pub fn step(&mut self) -> Result<()> {
+        self.open()?;
+        self.contact_forces();
+        self.close(0.5 * self.settings.dt)
+    }
+
+    /// The opening half of a step: half-kick, drift, checks, body forces; the list rebuilt
+    /// if stale.
+    fn open(&mut self) -> Result<()> {
         let t0 = Instant::now();
         let dt = self.settings.dt;
         let half = 0.5 * dt;
         let domain = self.settings.domain;
-        let margin = self.escape_margin;
+        let fence = Fence::new(&domain, self.escape_margin);
         let limit = 0.25 * self.list.skin * self.list.skin;
         let valid_list = self.list.reference.len() == self.particles.len();
         let p = &mut self.particles;
@@ -293,31 +299,19 @@ impl Dem {
                 let inv_m = &p.inv_mass[lo..lo + x.len()];
                 let inv_i = &p.inv_inertia[lo..lo + x.len()];
                 // no branch on the checks inside the loop: any bad particle is looked up after
-                let mut all_inside = true;
-                let mut moved = 0.0f64;
                 let reference: &[Vec3] = if valid_list {
                     &reference[lo..lo + x.len()]
                 } else {
                     &[]
                 };
-                for o in 0..x.len() {
-                    v[o] += (half * inv_m[o]) * f[o];
-                    w[o] += (half * inv_i[o]) * t[o];
-                    x[o] = if periodic {
-                        domain.wrap(x[o] + dt * v[o])
-                    } else {
-                        x[o] + dt * v[o]
-                    };
-                    all_inside &= inside(&domain, margin, x[o], v[o]);
-                }
-                for (o, &r) in reference.iter().enumerate() {
-                    let d = if periodic {
-                        domain.separation(x[o], r)
-                    } else {
-                        x[o] - r
-                    };
-                    moved = moved.max(d.length_squared());
-                }
+                let (all_inside, moved) = match periodic {
+                    true => kick_drift::<true>(
+                        &domain, &fence, half, dt, x, v, w, f, t, inv_m, inv_i, reference,
+                    ),
+                    false => kick_drift::<false>(
+                        &domain, &fence, half, dt, x, v, w, f, t, inv_m, inv_i, reference,
+                    ),
+                };
                 let ext = if external.is_empty() {
                     external
                 } else {
@@ -328,7 +322,7 @@ impl Dem {
                     None
                 } else {
                     (0..x.len())
-                        .find(|&o| !inside(&domain, margin, x[o], v[o]))
+                        .find(|&o| !fence.holds(x[o], v[o]))
                         .map(|o| lo + o)
                 };
                 (bad, !valid_list || moved > limit)
@@ -343,8 +337,7 @@ impl Dem {
         if n > 0 && checks.iter().any(|c| c.1) {
             self.rebuild_lists();
         }
-        // forces, then the closing half-kick in the same pass over the particles
-        self.compute_forces(half)
+        Ok(())
     }
 
     fn escape_error(&self, i: usize) -> Error {
@@ -376,23 +369,20 @@ impl Dem {
         )
     }
 
-    /// Forces and torques at the current state, then v += kick F/m, w += kick T/I
-    /// (kick = dt/2 closes a step, 0 only evaluates).
-    fn compute_forces(&mut self, kick: f64) -> Result<()> {
+    /// The contact and long-range forces added to the body forces (block 0's pairs into the
+    /// particles' arrays, the other blocks' and the walls' into buffers that
+    /// [`Dem::close`] adds); the counters into `stats`.
+    fn contact_forces(&mut self) {
         let periodic = self.settings.domain.any_periodic();
         match (self.settings.contact, periodic) {
-            (ContactModel::Linear(law), false) => self.compute_forces_with::<_, false>(law, kick),
-            (ContactModel::Linear(law), true) => self.compute_forces_with::<_, true>(law, kick),
-            (ContactModel::Hertz(law), false) => self.compute_forces_with::<_, false>(law, kick),
-            (ContactModel::Hertz(law), true) => self.compute_forces_with::<_, true>(law, kick),
+            (ContactModel::Linear(law), false) => self.compute_forces_with::<_, false>(law),
+            (ContactModel::Linear(law), true) => self.compute_forces_with::<_, true>(law),
+            (ContactModel::Hertz(law), false) => self.compute_forces_with::<_, false>(law),
+            (ContactModel::Hertz(law), true) => self.compute_forces_with::<_, true>(law),
         }
     }
 
-    fn compute_forces_with<L: NormalLaw, const PERIODIC: bool>(
-        &mut self,
-        law: L,
-        kick: f64,
-    ) -> Result<()> {
+    fn compute_forces_with<L: NormalLaw, const PERIODIC: bool>(&mut self, law: L) {
         let t0 = Instant::now();
         let n = self.particles.len();
         let threads = rayon::current_num_threads().max(1);
@@ -682,11 +672,15 @@ impl Dem {
             stats.wall_contacts += touching;
             stats.max_overlap_ratio = stats.max_overlap_ratio.max(max_ratio);
         }
-        let t2 = Instant::now();
-        self.timers.walls += (t2 - t1).as_secs_f64();
+        self.timers.walls += t1.elapsed().as_secs_f64();
+        self.stats = stats;
+    }
 
-        // Per particle: (the body force + block 0's pairs, already there) + the other blocks'
-        // buffers in block order + the walls in wall order; then the closing half-kick.
+    /// The closing half of a step: per particle, (the body force + block 0's pairs, already
+    /// there) + the other blocks' buffers in block order + the walls in wall order, then the
+    /// half-kick by `kick` (s; none for 0). Stops at an overlap above the limit.
+    fn close(&mut self, kick: f64) -> Result<()> {
+        let t2 = Instant::now();
         let blocks = &self.blocks[1..];
         let walls = &self.wall_contacts;
         let p = &mut self.particles;
@@ -702,37 +696,14 @@ impl Dem {
             .for_each(|(c, (force, torque, v, w))| {
                 let lo = c * chunk;
                 let hi = lo + force.len();
-                for b in blocks {
-                    let (a, z) = (lo.max(b.lo), hi.min(b.lo + b.force.len()));
-                    for i in a..z {
-                        force[i - lo] += b.force[i - b.lo];
-                        torque[i - lo] += b.torque[i - b.lo];
-                    }
-                }
-                for wc in walls {
-                    let from = wc.candidates.partition_point(|&i| (i as usize) < lo);
-                    for k in from..wc.candidates.len() {
-                        let i = wc.candidates[k] as usize;
-                        if i >= hi {
-                            break;
-                        }
-                        force[i - lo] += wc.force[k];
-                        torque[i - lo] += wc.torque[k];
-                    }
-                }
+                add_parts(lo, force, torque, blocks, walls);
                 if kick != 0.0 {
-                    let inv_m = &p.inv_mass[lo..hi];
-                    let inv_i = &p.inv_inertia[lo..hi];
-                    for o in 0..force.len() {
-                        v[o] += (kick * inv_m[o]) * force[o];
-                        w[o] += (kick * inv_i[o]) * torque[o];
-                    }
+                    let (inv_m, inv_i) = (&p.inv_mass[lo..hi], &p.inv_inertia[lo..hi]);
+                    self::kick(kick, v, w, force, torque, inv_m, inv_i);
                 }
             });
         self.timers.reduce += t2.elapsed().as_secs_f64();
-
-        self.stats = stats;
-        if stats.max_overlap_ratio > settings.max_overlap {
+        if self.stats.max_overlap_ratio > self.settings.max_overlap {
             return Err(self.overlap_error());
         }
         Ok(())
@@ -750,17 +721,148 @@ impl Dem {
     }
 }
 
-/// Whether a particle is finite and inside the box (on non-periodic axes, within `margin`).
-#[inline(always)]
-fn inside(domain: &Domain, margin: f64, x: Vec3, v: Vec3) -> bool {
-    // bitwise, not short-circuit: no branches in the integration loop
-    let mut ok = true;
-    for k in 0..3 {
-        ok &= x[k].is_finite() & v[k].is_finite();
-        ok &= domain.periodic[k]
-            | ((x[k] >= domain.lo[k] - margin) & (x[k] <= domain.hi[k] + margin));
+/// Where a particle may be: per axis the lowest and highest coordinate, the box widened by
+/// the escape margin on bounded axes, +-`f64::MAX` on periodic ones (there only finiteness
+/// counts).
+#[derive(Clone, Copy)]
+struct Fence {
+    /// m
+    lo: [f64; 3],
+    /// m
+    hi: [f64; 3],
+}
+
+impl Fence {
+    fn new(domain: &Domain, margin: f64) -> Self {
+        let axis = |k: usize, side: f64, bound: f64| {
+            if domain.periodic[k] {
+                side * f64::MAX
+            } else {
+                bound + side * margin
+            }
+        };
+        Fence {
+            lo: std::array::from_fn(|k| axis(k, -1.0, domain.lo[k])),
+            hi: std::array::from_fn(|k| axis(k, 1.0, domain.hi[k])),
+        }
     }
-    ok
+
+    /// Whether position `x` is within the fence and finite, and velocity `v` finite (a NaN
+    /// fails every comparison).
+    #[inline(always)]
+    fn holds(&self, x: Vec3, v: Vec3) -> bool {
+        // bitwise, not short-circuit: no branches in the integration loop
+        let mut ok = true;
+        for k in 0..3 {
+            ok &= (x[k] >= self.lo[k]) & (x[k] <= self.hi[k]) & (v[k].abs() <= f64::MAX);
+        }
+        ok
+    }
+}
+
+/// The opening half of a step over one chunk of particles: half-kick with the forces of
+/// the last step, drift (wrapped into periodic boxes); returns whether every particle stays
+/// within the fence and the largest squared distance (m^2) from the positions in
+/// `reference` (the neighbour list's; 0 if it is empty). The slices are cut to one length
+/// first so that the loop carries no bounds checks.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn kick_drift<const PERIODIC: bool>(
+    domain: &Domain,
+    fence: &Fence,
+    half: f64,
+    dt: f64,
+    x: &mut [Vec3],
+    v: &mut [Vec3],
+    w: &mut [Vec3],
+    f: &[Vec3],
+    t: &[Vec3],
+    inv_m: &[f64],
+    inv_i: &[f64],
+    reference: &[Vec3],
+) -> (bool, f64) {
+    let n = x.len();
+    let (v, w, f, t) = (&mut v[..n], &mut w[..n], &f[..n], &t[..n]);
+    let (inv_m, inv_i) = (&inv_m[..n], &inv_i[..n]);
+    let (domain, fence) = (*domain, *fence);
+    let mut all_inside = true;
+    for o in 0..n {
+        v[o] += (half * inv_m[o]) * f[o];
+        w[o] += (half * inv_i[o]) * t[o];
+        let moved = x[o] + dt * v[o];
+        x[o] = if PERIODIC { domain.wrap(moved) } else { moved };
+        all_inside &= fence.holds(x[o], v[o]);
+    }
+    // the largest displacement by a plain comparison (a NaN, which the fence has caught,
+    // is passed over as f64::max would): no NaN-aware max on the loop's critical path
+    let mut moved = 0.0f64;
+    for (&x, &r) in x.iter().zip(reference) {
+        let d = if PERIODIC {
+            domain.separation(x, r)
+        } else {
+            x - r
+        };
+        let d2 = d.length_squared();
+        moved = if d2 > moved { d2 } else { moved };
+    }
+    (all_inside, moved)
+}
+
+/// Adds to the forces and torques of particles `lo..lo + force.len()` the other pair
+/// blocks' sums (in block order) and the wall contacts (in wall order).
+fn add_parts(
+    lo: usize,
+    force: &mut [Vec3],
+    torque: &mut [Vec3],
+    blocks: &[BlockBuffer],
+    walls: &[WallContacts],
+) {
+    let hi = lo + force.len();
+    for b in blocks {
+        let (a, z) = (lo.max(b.lo), hi.min(b.lo + b.force.len()));
+        if a < z {
+            add_into(&mut force[a - lo..z - lo], &b.force[a - b.lo..z - b.lo]);
+            add_into(&mut torque[a - lo..z - lo], &b.torque[a - b.lo..z - b.lo]);
+        }
+    }
+    for wc in walls {
+        let from = wc.candidates.partition_point(|&i| (i as usize) < lo);
+        for k in from..wc.candidates.len() {
+            let i = wc.candidates[k] as usize;
+            if i >= hi {
+                break;
+            }
+            force[i - lo] += wc.force[k];
+            torque[i - lo] += wc.torque[k];
+        }
+    }
+}
+
+/// The half-kick by `by` (s): v += by f / m, omega += by torque / I.
+#[inline(always)]
+fn kick(
+    by: f64,
+    v: &mut [Vec3],
+    w: &mut [Vec3],
+    force: &[Vec3],
+    torque: &[Vec3],
+    inv_m: &[f64],
+    inv_i: &[f64],
+) {
+    for ((v, &f), &im) in v.iter_mut().zip(force).zip(inv_m) {
+        *v += (by * im) * f;
+    }
+    for ((w, &t), &ii) in w.iter_mut().zip(torque).zip(inv_i) {
+        *w += (by * ii) * t;
+    }
+}
+
+/// `into[k] += from[k]` for every k.
+#[inline(always)]
+fn add_into(into: &mut [Vec3], from: &[Vec3]) {
+    for (a, &b) in into.iter_mut().zip(from) {
+        *a += b;
+    }
 }
 
 /// One block of the pair loop: its first row, where it adds its forces and torques (the
