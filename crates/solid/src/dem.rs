@@ -14,7 +14,7 @@
 //! bits.
 
 use crate::contact::{ContactKinematics, ContactModel, NormalLaw, contact_force};
-use crate::lanes::{self, PairBlock, PairState};
+use crate::lanes::{self, PairBlock, PairScratch, PairState};
 use crate::long_range::LongRange;
 use crate::neighbour::NeighbourList;
 use crate::particles::Particles;
@@ -99,9 +99,8 @@ struct BlockBuffer {
     lo: usize,
     force: Vec<Vec3>,
     torque: Vec<Vec3>,
-    /// scratch of the pair passes: touching entries, and entries that parted
-    found: Vec<u32>,
-    parted: Vec<u32>,
+    /// what pass 1 of the pair loop hands pass 2
+    scratch: PairScratch,
 }
 
 /// The particles that may touch one wall before the next list rebuild, with their contact
@@ -469,8 +468,7 @@ impl Dem {
                 lo,
                 force,
                 torque,
-                found: &mut buf.found,
-                parted: &mut buf.parted,
+                scratch: &mut buf.scratch,
             });
         }
         let mut shear_touch = split_blocks(
@@ -499,8 +497,7 @@ impl Dem {
                         touching,
                         force: bforce,
                         torque: btorque,
-                        found: target.found,
-                        parted: target.parted,
+                        scratch: target.scratch,
                     };
                     lanes::contacts::<L, PERIODIC>(
                         avx2,
@@ -872,8 +869,7 @@ struct Target<'a> {
     lo: usize,
     force: &'a mut [Vec3],
     torque: &'a mut [Vec3],
-    found: &'a mut Vec<u32>,
-    parted: &'a mut Vec<u32>,
+    scratch: &'a mut PairScratch,
 }
 
 /// force = m gravity (+ the external force, if any), torque = 0: the body forces the

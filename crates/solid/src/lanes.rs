@@ -314,10 +314,57 @@ pub struct PairBlock<'a> {
     pub touching: &'a mut [bool],
     pub force: &'a mut [Vec3],
     pub torque: &'a mut [Vec3],
-    /// scratch: the touching entries of a slice of rows
-    pub found: &'a mut Vec<u32>,
-    /// scratch: the entries (from `base`) whose pair stopped touching
-    pub parted: &'a mut Vec<u32>,
+    pub scratch: &'a mut PairScratch,
+}
+
+/// What pass 1 hands pass 2 for one slice of rows: its touching entries as parallel
+/// arrays (the entry, its particles i and j, the separation d = x_i - x_j and its square,
+/// m, m^2), so that pass 2 loads four contacts' values with one vector load each; and the
+/// entries (from the block's `base`) whose pair stopped touching. One per pair block, kept
+/// between steps so that nothing is allocated per step.
+#[derive(Debug, Default, Clone)]
+pub struct PairScratch {
+    pub entry: Vec<u32>,
+    pub i: Vec<u32>,
+    pub j: Vec<u32>,
+    pub dx: Vec<f64>,
+    pub dy: Vec<f64>,
+    pub dz: Vec<f64>,
+    pub r2: Vec<f64>,
+    pub parted: Vec<u32>,
+}
+
+impl PairScratch {
+    /// Room for `entries` entries and the three copies that pad the last group of four
+    /// (grown only: what stands there is overwritten before it is read).
+    fn hold(&mut self, entries: usize) {
+        let n = entries + 3;
+        if self.entry.len() < n {
+            for a in [&mut self.entry, &mut self.i, &mut self.j, &mut self.parted] {
+                a.resize(n, 0);
+            }
+            for a in [&mut self.dx, &mut self.dy, &mut self.dz, &mut self.r2] {
+                a.resize(n, 0.0);
+            }
+        }
+    }
+
+    /// Copies touching entry `from` to `to` (padding).
+    fn copy(&mut self, from: usize, to: usize) {
+        self.entry[to] = self.entry[from];
+        self.i[to] = self.i[from];
+        self.j[to] = self.j[from];
+        self.dx[to] = self.dx[from];
+        self.dy[to] = self.dy[from];
+        self.dz[to] = self.dz[from];
+        self.r2[to] = self.r2[from];
+    }
+}
+
+/// Lanes `g..g + 4` of `a`.
+#[inline(always)]
+fn load4(a: &[f64], g: usize) -> F4 {
+    F4(a[g..g + 4].try_into().expect("four lanes"))
 }
 
 /// Asks the CPU to bring the cache line at `at` into its caches: a hint, no load, so any
@@ -347,10 +394,10 @@ pub const PREFETCH_FROM: usize = 50_000;
 const AHEAD: usize = 24;
 
 /// Pass 1 over rows `rows`, as one loop over their entries: writes the touching entries to
-/// `found` and the entries (from `base`) that stopped touching to `parted`, sets the
-/// touching flags; returns how many of each, and how many contacts began. No branch depends
-/// on the outcome of a test. `found` and `parted` must hold as many items as the rows have
-/// entries. With `FAR` it prefetches, for every entry, the partner's position and radius
+/// the front of `out`'s arrays and the entries (from `base`) that stopped touching to
+/// `out.parted`, sets the touching flags; returns how many of each, and how many contacts
+/// began. No branch depends on the outcome of a test. `out` must hold as many items as the
+/// rows have entries ([`PairScratch::hold`]). With `FAR` it prefetches, for every entry, the partner's position and radius
 /// [`AHEAD`] entries on, and the partner's velocity, angular velocity and slots in
 /// `sums` (force and torque, indexed by particle) that pass 2 reads if the pair touches.
 #[inline(always)]
@@ -359,13 +406,18 @@ fn test_rows<const PERIODIC: bool, const FAR: bool>(
     rows: std::ops::Range<usize>,
     base: usize,
     touching: &mut [bool],
-    found: &mut [u32],
-    parted: &mut [u32],
+    out: &mut PairScratch,
     sums: [*const Vec3; 2],
 ) -> (usize, usize, u64) {
     let (offsets, position, radius) = (p.offsets, p.position, p.radius);
     let (first, last) = (offsets[rows.start] as usize, offsets[rows.end] as usize);
-    assert!(found.len() >= last - first && parted.len() >= last - first);
+    let entries = last - first;
+    assert!(
+        [out.entry.len(), out.i.len(), out.j.len(), out.parted.len()]
+            .iter()
+            .chain(&[out.dx.len(), out.dy.len(), out.dz.len(), out.r2.len()])
+            .all(|&len| len >= entries)
+    );
     let (mut count, mut gone, mut collisions) = (0usize, 0usize, 0u64);
     let rows_of = &p.owner[first..last];
     let flags = &mut touching[first - base..last - base];
@@ -383,7 +435,7 @@ fn test_rows<const PERIODIC: bool, const FAR: bool>(
         let e = first + k;
         debug_assert!(i < j && j < position.len() && j < radius.len());
         // SAFETY: every row and neighbour index is a particle slot (the list is built from
-        // these arrays), and `found`, `parted` hold at least `entries` items (asserted)
+        // these arrays), and `out`'s arrays hold at least `entries` items (asserted)
         unsafe {
             let rsum = *radius.get_unchecked(i) + *radius.get_unchecked(j);
             let (xi, xj) = (*position.get_unchecked(i), *position.get_unchecked(j));
@@ -392,7 +444,8 @@ fn test_rows<const PERIODIC: bool, const FAR: bool>(
             } else {
                 xi - xj
             };
-            let touch = d.length_squared() < rsum * rsum;
+            let r2 = d.length_squared();
+            let touch = r2 < rsum * rsum;
             if FAR {
                 let ahead = (e + AHEAD).min(p.neighbours.len() - 1);
                 let far = *p.neighbours.get_unchecked(ahead) as usize;
@@ -404,9 +457,15 @@ fn test_rows<const PERIODIC: bool, const FAR: bool>(
                 prefetch(sums[1].wrapping_add(j));
             }
             let was = *flag;
-            *found.get_unchecked_mut(count) = e as u32;
+            *out.entry.get_unchecked_mut(count) = e as u32;
+            *out.i.get_unchecked_mut(count) = i as u32;
+            *out.j.get_unchecked_mut(count) = j as u32;
+            *out.dx.get_unchecked_mut(count) = d.x;
+            *out.dy.get_unchecked_mut(count) = d.y;
+            *out.dz.get_unchecked_mut(count) = d.z;
+            *out.r2.get_unchecked_mut(count) = r2;
             count += touch as usize;
-            *parted.get_unchecked_mut(gone) = (e - base) as u32;
+            *out.parted.get_unchecked_mut(gone) = (e - base) as u32;
             gone += (was & !touch) as usize;
             collisions += (touch & !was) as u64;
             *flag = touch;
@@ -429,28 +488,19 @@ fn contacts_in_rows<L: NormalLaw, const PERIODIC: bool, const FAR: bool>(
     out: &mut PairBlock,
     stats: &mut ContactStats,
 ) {
-    let separation = |a: Vec3, b: Vec3| {
-        if PERIODIC {
-            p.domain.separation(a, b)
-        } else {
-            a - b
-        }
-    };
-    let (offsets, neighbours) = (p.offsets, p.neighbours);
+    let offsets = p.offsets;
     let mut r0 = rows.start;
     while r0 < rows.end {
         let r1 = (r0 + ROWS).min(rows.end);
         // Pass 1: which entries touch; flags, collision count, springs of pairs that parted.
         let (first, last) = (offsets[r0] as usize, offsets[r1] as usize);
-        out.found.resize(last - first, 0);
-        out.parted.resize(last - first, 0);
+        out.scratch.hold(last - first);
         let (count, parted, collisions) = test_rows::<PERIODIC, FAR>(
             p,
             r0..r1,
             out.base,
             out.touching,
-            &mut out.found[..],
-            &mut out.parted[..],
+            out.scratch,
             // the buffers as if indexed from particle 0 (only ever prefetched from)
             [
                 out.force.as_ptr().wrapping_sub(out.lo),
@@ -458,22 +508,31 @@ fn contacts_in_rows<L: NormalLaw, const PERIODIC: bool, const FAR: bool>(
             ],
         );
         stats.collisions += collisions;
-        for &k in &out.parted[..parted] {
+        for &k in &out.scratch.parted[..parted] {
             out.shear[k as usize] = Vec3::ZERO;
         }
         stats.contacts += count;
         // Pass 2: the touching entries, four at a time (the last group padded with its
         // first contact, whose lanes are computed and dropped).
-        for group in out.found[..count].chunks(4) {
-            let e: [usize; 4] =
-                std::array::from_fn(|l| group[if l < group.len() { l } else { 0 }] as usize);
-            let i: [usize; 4] = e.map(|e| p.owner[e] as usize);
-            let j: [usize; 4] = e.map(|e| neighbours[e] as usize);
-            let d = V4::gather(|l| separation(p.position[i[l]], p.position[j[l]]));
+        let last_group = count & !3;
+        for k in count..count.next_multiple_of(4) {
+            out.scratch.copy(last_group, k);
+        }
+        for g in (0..count).step_by(4) {
+            let lanes = (count - g).min(4);
+            let sc = &*out.scratch;
+            let e: [usize; 4] = std::array::from_fn(|l| sc.entry[g + l] as usize);
+            let i: [usize; 4] = std::array::from_fn(|l| sc.i[g + l] as usize);
+            let j: [usize; 4] = std::array::from_fn(|l| sc.j[g + l] as usize);
+            let d = V4 {
+                x: load4(&sc.dx, g),
+                y: load4(&sc.dy, g),
+                z: load4(&sc.dz, g),
+            };
+            let r = load4(&sc.r2, g).sqrt();
             let ri = F4(i.map(|a| p.radius[a]));
             let rj = F4(j.map(|a| p.radius[a]));
             let rsum = ri + rj;
-            let r = d.dot(d).sqrt();
             let normal = d.scale(F4::splat(1.0) / r);
             let overlap = rsum - r;
             let half = F4::splat(0.5);
@@ -510,7 +569,7 @@ fn contacts_in_rows<L: NormalLaw, const PERIODIC: bool, const FAR: bool>(
             let ti = tn.scale(arm_i);
             let tj = tn.scale(arm_j);
             let ratio = overlap / ri.min(rj);
-            for l in 0..group.len() {
+            for l in 0..lanes {
                 let (a, b) = (i[l] - out.lo, j[l] - out.lo);
                 let f = fc.lane(l);
                 out.force[a] += f;
@@ -753,7 +812,7 @@ mod tests {
             let run = |avx2: bool, far: bool| {
                 let (mut shear, mut touching) = (list.shear.clone(), list.touching.clone());
                 let (mut force, mut torque) = (vec![Vec3::ZERO; n], vec![Vec3::ZERO; n]);
-                let (mut found, mut parted) = (Vec::new(), Vec::new());
+                let mut scratch = PairScratch::default();
                 let mut stats = ContactStats::default();
                 let mut out = PairBlock {
                     lo: 0,
@@ -762,8 +821,7 @@ mod tests {
                     touching: &mut touching,
                     force: &mut force,
                     torque: &mut torque,
-                    found: &mut found,
-                    parted: &mut parted,
+                    scratch: &mut scratch,
                 };
                 if periodic {
                     contacts_with::<_, true>(avx2, far, &law, &state, 0..n, &mut out, &mut stats);
