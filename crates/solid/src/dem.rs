@@ -444,33 +444,16 @@ impl Dem {
         };
         // Block 0 adds straight into the particles' forces (which hold the body forces), the
         // others into buffers (from their first row on) summed after.
+        // The buffers are sized and cleared by their own tasks, in parallel.
         let mut particle_arrays = Some((&mut force[..], &mut torque[..]));
-        let mut targets: Vec<Target> = Vec::with_capacity(blocks);
-        for (b, buf) in self.blocks.iter_mut().enumerate() {
-            let first_row = bounds[b];
-            buf.lo = first_row;
-            buf.force.clear();
-            buf.torque.clear();
-            let (lo, force, torque) = match particle_arrays.take() {
-                Some((f, t)) => (0, f, t),
-                None => {
-                    let top = (first_row..bounds[b + 1])
-                        .filter(|&i| offsets[i + 1] > offsets[i])
-                        .map(|i| neighbours[offsets[i + 1] as usize - 1] as usize + 1)
-                        .fold(bounds[b + 1], usize::max);
-                    buf.force.resize(top - first_row, Vec3::ZERO);
-                    buf.torque.resize(top - first_row, Vec3::ZERO);
-                    (first_row, &mut buf.force[..], &mut buf.torque[..])
-                }
-            };
-            targets.push(Target {
-                first_row,
-                lo,
-                force,
-                torque,
-                scratch: &mut buf.scratch,
-            });
-        }
+        let mut targets: Vec<Target> = self
+            .blocks
+            .iter_mut()
+            .map(|buffer| Target {
+                particles: particle_arrays.take(),
+                buffer,
+            })
+            .collect();
         let mut shear_touch = split_blocks(
             offsets,
             &bounds,
@@ -483,11 +466,31 @@ impl Dem {
             .zip(shear_touch.par_iter_mut())
             .enumerate()
             .map(|(b, (target, (shear, touching)))| {
-                let hi = bounds[b + 1];
-                let first_row = target.first_row;
+                let (first_row, hi) = (bounds[b], bounds[b + 1]);
                 let base = offsets[first_row] as usize;
+                let BlockBuffer {
+                    lo: buffer_lo,
+                    force: buffer_force,
+                    torque: buffer_torque,
+                    scratch,
+                } = &mut *target.buffer;
+                *buffer_lo = first_row;
+                buffer_force.clear();
+                buffer_torque.clear();
                 // where this block adds: index = particle slot - lo
-                let (lo, bforce, btorque) = (target.lo, &mut *target.force, &mut *target.torque);
+                let (lo, bforce, btorque) = match target.particles.take() {
+                    Some((f, t)) => (0, f, t),
+                    None => {
+                        // from the block's first row to its rows' last partner
+                        let top = (first_row..hi)
+                            .filter(|&i| offsets[i + 1] > offsets[i])
+                            .map(|i| neighbours[offsets[i + 1] as usize - 1] as usize + 1)
+                            .fold(hi, usize::max);
+                        buffer_force.resize(top - first_row, Vec3::ZERO);
+                        buffer_torque.resize(top - first_row, Vec3::ZERO);
+                        (first_row, &mut buffer_force[..], &mut buffer_torque[..])
+                    }
+                };
                 let mut stats = ContactStats::default();
                 if !long_active {
                     let mut out = PairBlock {
@@ -497,7 +500,7 @@ impl Dem {
                         touching,
                         force: bforce,
                         torque: btorque,
-                        scratch: target.scratch,
+                        scratch,
                     };
                     lanes::contacts::<L, PERIODIC>(
                         avx2,
@@ -862,14 +865,11 @@ fn add_into(into: &mut [Vec3], from: &[Vec3]) {
     }
 }
 
-/// One block of the pair loop: its first row, where it adds its forces and torques (the
-/// particles' own arrays for block 0, else its buffer; index = slot - `lo`), its scratch.
+/// One block of the pair loop: where it adds its forces and torques (block 0: the
+/// particles' own arrays; the others: their buffer, sized by their task), its scratch.
 struct Target<'a> {
-    first_row: usize,
-    lo: usize,
-    force: &'a mut [Vec3],
-    torque: &'a mut [Vec3],
-    scratch: &'a mut PairScratch,
+    particles: Option<(&'a mut [Vec3], &'a mut [Vec3])>,
+    buffer: &'a mut BlockBuffer,
 }
 
 /// force = m gravity (+ the external force, if any), torque = 0: the body forces the
