@@ -411,37 +411,25 @@ impl Dem {
             self.list.slots <= n,
             "neighbour list built for more particles than there are"
         );
-        let Particles {
-            position,
-            velocity,
-            omega,
-            radius,
-            mass,
-            sqrt_mass,
-            charge,
-            force,
-            torque,
-            ..
-        } = &mut self.particles;
-        let (position, velocity, omega) = (&position[..], &velocity[..], &omega[..]);
-        let (radius, mass, sqrt_mass, charge) =
-            (&radius[..], &mass[..], &sqrt_mass[..], &charge[..]);
         let offsets = &self.list.offsets;
         let neighbours = &self.list.neighbours;
+        let p = &mut self.particles;
         let state = PairState {
             domain,
             dt,
             friction,
-            position,
-            velocity,
-            omega,
-            radius,
-            mass,
-            sqrt_mass,
+            position: &p.position,
+            velocity: &p.velocity,
+            omega: &p.omega,
+            radius: &p.radius,
+            mass: &p.mass,
+            sqrt_mass: &p.sqrt_mass,
             offsets,
             neighbours,
             owner: &self.list.owner,
         };
+        let charge = &p.charge[..];
+        let (force, torque) = (&mut p.force, &mut p.torque);
         // Block 0 adds straight into the particles' forces (which hold the body forces), the
         // others into buffers (from their first row on) summed after.
         // The buffers are sized and cleared by their own tasks, in parallel.
@@ -513,8 +501,8 @@ impl Dem {
                     return stats;
                 }
                 for i in first_row..hi {
-                    let (xi, vi, wi) = (position[i], velocity[i], omega[i]);
-                    let (ri, mi, sqrt_mi) = (radius[i], mass[i], sqrt_mass[i]);
+                    let (xi, vi, wi) = (state.position[i], state.velocity[i], state.omega[i]);
+                    let (ri, mi, sqrt_mi) = (state.radius[i], state.mass[i], state.sqrt_mass[i]);
                     let mut fi = Vec3::ZERO;
                     let mut ti = Vec3::ZERO;
                     let (a, z) = (offsets[i] as usize, offsets[i + 1] as usize);
@@ -525,12 +513,12 @@ impl Dem {
                     for ((&j, xi_t), touch) in row {
                         let j = j as usize;
                         let d = if PERIODIC {
-                            domain.separation(xi, position[j])
+                            domain.separation(xi, state.position[j])
                         } else {
-                            xi - position[j]
+                            xi - state.position[j]
                         };
                         let r2 = d.length_squared();
-                        let rj = radius[j];
+                        let rj = state.radius[j];
                         let rsum = ri + rj;
                         let mut f = Vec3::ZERO;
                         if r2 < rsum * rsum {
@@ -539,7 +527,7 @@ impl Dem {
                             let overlap = rsum - r;
                             let arm_i = ri - 0.5 * overlap;
                             let arm_j = rj - 0.5 * overlap;
-                            let mj = mass[j];
+                            let mj = state.mass[j];
                             let sqrt_m_eff = if mi == mj {
                                 sqrt_mi * std::f64::consts::FRAC_1_SQRT_2
                             } else {
@@ -549,8 +537,8 @@ impl Dem {
                                 normal,
                                 overlap,
                                 relative_velocity: vi
-                                    - velocity[j]
-                                    - (arm_i * wi + arm_j * omega[j]).cross(normal),
+                                    - state.velocity[j]
+                                    - (arm_i * wi + arm_j * state.omega[j]).cross(normal),
                                 sqrt_m_eff,
                                 r_eff: ri * rj / rsum,
                             };

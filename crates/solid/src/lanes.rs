@@ -349,6 +349,16 @@ impl PairScratch {
         }
     }
 
+    /// How many entries every array has room for.
+    fn room(&self) -> usize {
+        [&self.entry, &self.i, &self.j, &self.parted]
+            .map(Vec::len)
+            .into_iter()
+            .chain([&self.dx, &self.dy, &self.dz, &self.r2].map(Vec::len))
+            .min()
+            .unwrap_or(0)
+    }
+
     /// Copies touching entry `from` to `to` (padding).
     fn copy(&mut self, from: usize, to: usize) {
         self.entry[to] = self.entry[from];
@@ -384,7 +394,7 @@ fn prefetch<T>(at: *const T) {
 
 /// From this many particles on, the pair passes prefetch what they will read: below it a
 /// bed's arrays and list stay in the last-level cache and the prefetches only cost
-/// instructions (dense-20k pairs 4-8 % slower with them), above it they hide the memory
+/// instructions (dense-20k pairs 3-8 % slower with them), above it they hide the memory
 /// latency (dense-100k pairs 8.6 -> 6.9 s, one thread; docs/performance.md). Chosen between
 /// the two measured sizes, not tuned.
 pub const PREFETCH_FROM: usize = 50_000;
@@ -397,8 +407,8 @@ const AHEAD: usize = 24;
 /// the front of `out`'s arrays and the entries (from `base`) that stopped touching to
 /// `out.parted`, sets the touching flags; returns how many of each, and how many contacts
 /// began. No branch depends on the outcome of a test. `out` must hold as many items as the
-/// rows have entries ([`PairScratch::hold`]). With `FAR` it prefetches, for every entry, the partner's position and radius
-/// [`AHEAD`] entries on, and the partner's velocity, angular velocity and slots in
+/// rows have entries ([`PairScratch::hold`]). With `FAR` it prefetches, for every entry,
+/// the partner's position and radius [`AHEAD`] entries on, and the partner's velocity, angular velocity and slots in
 /// `sums` (force and torque, indexed by particle) that pass 2 reads if the pair touches.
 #[inline(always)]
 fn test_rows<const PERIODIC: bool, const FAR: bool>(
@@ -412,12 +422,7 @@ fn test_rows<const PERIODIC: bool, const FAR: bool>(
     let (offsets, position, radius) = (p.offsets, p.position, p.radius);
     let (first, last) = (offsets[rows.start] as usize, offsets[rows.end] as usize);
     let entries = last - first;
-    assert!(
-        [out.entry.len(), out.i.len(), out.j.len(), out.parted.len()]
-            .iter()
-            .chain(&[out.dx.len(), out.dy.len(), out.dz.len(), out.r2.len()])
-            .all(|&len| len >= entries)
-    );
+    assert!(out.room() >= entries);
     let (mut count, mut gone, mut collisions) = (0usize, 0usize, 0u64);
     let rows_of = &p.owner[first..last];
     let flags = &mut touching[first - base..last - base];
@@ -831,20 +836,23 @@ mod tests {
                 (shear, touching, force, torque, stats)
             };
             let baseline = run(false, false);
+            let vector = run(true, false);
             let bits = |v: &[Vec3]| {
                 v.iter()
                     .flat_map(|a| a.to_array().map(f64::to_bits))
                     .collect::<Vec<_>>()
             };
-            for (avx2, far) in [(true, false), (false, true), (true, true)] {
-                let other = run(avx2, far);
-                assert_eq!(bits(&other.0), bits(&baseline.0), "avx2 {avx2} far {far}");
-                assert_eq!(other.1, baseline.1);
-                assert_eq!(bits(&other.2), bits(&baseline.2));
-                assert_eq!(bits(&other.3), bits(&baseline.3));
-                assert_eq!(other.4, baseline.4);
+            for (other, what) in [
+                (&vector, "avx2"),
+                (&run(false, true), "prefetching"),
+                (&run(true, true), "avx2, prefetching"),
+            ] {
+                assert_eq!(bits(&other.0), bits(&baseline.0), "{what}");
+                assert_eq!(other.1, baseline.1, "{what}");
+                assert_eq!(bits(&other.2), bits(&baseline.2), "{what}");
+                assert_eq!(bits(&other.3), bits(&baseline.3), "{what}");
+                assert_eq!(other.4, baseline.4, "{what}");
             }
-            let vector = run(true, false);
             assert!(vector.4.contacts > n, "{} contacts", vector.4.contacts);
 
             // the plain loop: every entry in order, the scalar law
