@@ -270,14 +270,18 @@ unsafe fn chunk<
     k: &Coefficients<T>,
 ) {
     let h = (L::Q - 1) / 2;
-    let mut f = [[T::ZERO; W]; QMAX];
-    unroll!(q in 0..L::Q => {
-        // pulled index: q * plane + cell - c_q . strides = cell + offsets[q] - plane
-        let s = cell + offsets[q] - plane;
+    // pulled index: q * plane + cell - c_q . strides = cell + offsets[q] - plane
+    let pulled = |q: usize| -> [T; W] {
+        let mut v = [T::ZERO; W];
         // SAFETY: interior cells pull from inside the padded lattice (caller's contract)
-        let v = unsafe { src.values(s, W) };
-        f[q].copy_from_slice(v);
-    });
+        v.copy_from_slice(unsafe { src.values(cell + offsets[q] - plane, W) });
+        v
+    };
+    // The TRT/BGK update loads each population twice, for the moments and again (from
+    // the first level of cache) for its relaxation, so that only the moments stay live
+    // between the two: holding all Q populations of a chunk spilled about 60 vector
+    // registers a chunk on AVX2 (16 registers). The regularised operator keeps them.
+    let mut f = [[T::ZERO; W]; QMAX];
     // moments: density and momentum; the density in two independent partial sums, so
     // that its additions form no chain of Q dependent steps (a profile showed the 19-step
     // chain and the division behind it as a quarter of the in-cache sweep). The sums
@@ -286,19 +290,23 @@ unsafe fn chunk<
     let mut rho2 = [[neg_zero; W]; 2];
     let mut j = [[neg_zero; W]; 3];
     unroll!(q in 0..L::Q => {
+        let fq = pulled(q);
+        if REG {
+            f[q] = fq;
+        }
         for l in 0..W {
-            rho2[q % 2][l] += f[q][l];
+            rho2[q % 2][l] += fq[l];
         }
         for (a, ja) in j.iter_mut().enumerate().take(L::D) {
             match L::C[q][a] {
                 1 => {
                     for l in 0..W {
-                        ja[l] += f[q][l];
+                        ja[l] += fq[l];
                     }
                 }
                 -1 => {
                     for l in 0..W {
-                        ja[l] = ja[l] - f[q][l];
+                        ja[l] = ja[l] - fq[l];
                     }
                 }
                 _ => {}
@@ -378,13 +386,14 @@ unsafe fn chunk<
     // rest population: purely symmetric, f*0 = f0 - w+ (f0 - w0 rho (1 - 3/2 u^2)) + S0
     {
         let w0 = T::of(L::W[0]);
+        let f0 = pulled(0);
         let mut o = [T::ZERO; W];
         for l in 0..W {
-            let relax = fma(w0 * r_plus[l], omu[l], -(k.omega_plus * f[0][l]));
+            let relax = fma(w0 * r_plus[l], omu[l], -(k.omega_plus * f0[l]));
             o[l] = if FORCE {
-                fma(-w0, suf[l], f[0][l] + relax)
+                fma(-w0, suf[l], f0[l] + relax)
             } else {
-                f[0][l] + relax
+                f0[l] + relax
             };
         }
         unsafe { store::<T, W, NT>(nt, out.add(cell), &o) };
@@ -419,11 +428,12 @@ unsafe fn chunk<
         // Guo source: even part (1 - w+/2) w (9 (c.u)(c.F) - 3 u.F), odd part (1 - w-/2) 3 w c.F
         let even_f = k.source_plus * T::of(9.0 * L::W[q]) * cf;
         let odd_f = k.source_minus * T::of(3.0 * L::W[q]) * cf;
+        let (fq, fb) = (pulled(q), pulled(qb));
         let mut oq = [T::ZERO; W];
         let mut ob = [T::ZERO; W];
         for l in 0..W {
-            let sum = f[q][l] + f[qb][l];
-            let diff = f[q][l] - f[qb][l];
+            let sum = fq[l] + fb[l];
+            let diff = fq[l] - fb[l];
             // w+ (f+eq - f+) and w- (f-eq - f-), with f+- = (f_q +- f_qb) / 2
             let t = fma(nine_half * cu[l], cu[l], omu[l]);
             let even = fma(w * r_plus[l], t, -(half_plus * sum));
@@ -433,8 +443,8 @@ unsafe fn chunk<
             } else {
                 (even, odd)
             };
-            oq[l] = f[q][l] + (a + b);
-            ob[l] = f[qb][l] + (a - b);
+            oq[l] = fq[l] + (a + b);
+            ob[l] = fb[l] + (a - b);
         }
         // SAFETY: the chunk's cells belong to this task (caller's contract)
         unsafe {
