@@ -279,40 +279,44 @@ pub(crate) fn fill_with<L: Lattice, T: Real>(lbm: &mut Lbm<L, T>, obstacles: boo
     lbm.links = links;
 }
 
+/// The periodic ghost layers: every population moving inward across a periodic side gets
+/// the value leaving through the opposite side. Each population's plane is copied within
+/// itself, axis after axis (ghost layers included on the axes done before, so that edges
+/// and corners wrap too), so the planes go to the threads independently.
 fn periodic_copy<L: Lattice, T: Real>(lbm: &mut Lbm<L, T>) {
     let s = &lbm.settings;
     let (dim, n, g, st, plane) = (s.dim, s.cells, lbm.first, lbm.strides, lbm.plane);
-    for a in 0..dim {
-        if s.boundaries[a][0] != LbmBoundary::Periodic {
-            continue;
-        }
-        // ghost layers included on the axes done before, interior only on those after
-        let range = |b: usize| {
-            if b == a || b >= dim {
-                0..1
-            } else if b < a {
-                g[b] - 1..g[b] + n[b] + 1
-            } else {
-                g[b]..g[b] + n[b]
-            }
-        };
-        for q in 0..L::Q {
+    let periodic: [bool; 3] =
+        std::array::from_fn(|a| a < dim && s.boundaries[a][0] == LbmBoundary::Periodic);
+    if !periodic.iter().any(|&p| p) {
+        return;
+    }
+    let copy_plane = |q: usize, f: &mut [T]| {
+        for a in (0..dim).filter(|&a| periodic[a]) {
             let c = L::C[q][a];
             if c == 0 {
                 continue;
             }
+            // ghost layers included on the axes done before, interior only on those after
+            let range = |b: usize| {
+                if b == a || b >= dim {
+                    0..1
+                } else if b < a {
+                    g[b] - 1..g[b] + n[b] + 1
+                } else {
+                    g[b]..g[b] + n[b]
+                }
+            };
             // inward movers: lo ghost from the last interior layer, hi ghost from the first
             let (to, from) = if c == 1 {
                 (g[a] - 1, g[a] + n[a] - 1)
             } else {
                 (g[a] + n[a], g[a])
             };
-            let base = q * plane;
-            let f = &mut lbm.f;
             if a == 0 {
                 for z in range(2) {
                     for y in range(1) {
-                        let row = base + st[1] * y + st[2] * z;
+                        let row = st[1] * y + st[2] * z;
                         f[row + to] = f[row + from];
                     }
                 }
@@ -320,11 +324,23 @@ fn periodic_copy<L: Lattice, T: Real>(lbm: &mut Lbm<L, T>) {
                 let o = 3 - a; // the other non-x axis (2 for a = 1, 1 for a = 2)
                 let xr = range(0);
                 for other in range(o) {
-                    let d = base + st[a] * to + st[o] * other;
-                    let sr = base + st[a] * from + st[o] * other;
+                    let d = st[a] * to + st[o] * other;
+                    let sr = st[a] * from + st[o] * other;
                     f.copy_within(sr + xr.start..sr + xr.end, d + xr.start);
                 }
             }
         }
+    };
+    // small lattices are not worth the threads' start-up (as the sweep)
+    if lbm.interior_fluid_cells < 1 << 15 {
+        for (q, f) in lbm.f[..L::Q * plane].chunks_mut(plane).enumerate() {
+            copy_plane(q, f);
+        }
+    } else {
+        use rayon::prelude::*;
+        lbm.f[..L::Q * plane]
+            .par_chunks_mut(plane)
+            .enumerate()
+            .for_each(|(q, f)| copy_plane(q, f));
     }
 }
