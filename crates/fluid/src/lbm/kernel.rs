@@ -142,12 +142,14 @@ pub unsafe fn sweep_runs<
             }
             continue;
         }
-        // A run that does not start or end on a chunk boundary gets one unaligned chunk
-        // (ordinary stores) over its first or last W cells, overlapping the aligned ones:
-        // a cell computed twice gets the same bits twice (it reads only the other
-        // lattice), and costs less than single cells (a row of 200 f32 in chunks of 16
-        // left 8 single cells: a fifth of the sweep).
-        let head = (W - run.start % W) % W;
+        // Chunks run from the run's first cell, and a run whose length is not a multiple of
+        // W ends with one chunk over its last W cells, overlapping the one before: a cell
+        // computed twice gets the same bits twice (it reads only the other lattice), and
+        // costs less than single cells (a row of 200 f32 in chunks of 16 left 8 single
+        // cells: a fifth of the sweep). Non-temporal stores need line-aligned chunks: with
+        // them a run off the chunk grid starts with one unaligned chunk (ordinary stores)
+        // over its first W cells, overlapping the aligned ones.
+        let head = if stream { (W - run.start % W) % W } else { 0 };
         if head > 0 {
             unsafe {
                 chunk::<L, T, W, NT, REG, FORCE>(false, src, dst, plane, offsets, run.start, k)

@@ -115,8 +115,10 @@ pub(crate) const PAD: u8 = 255;
 /// A lattice Boltzmann fluid on velocity set `L` in precision `T`.
 pub struct Lbm<L: Lattice, T: Real> {
     pub settings: LbmSettings,
-    /// padded size per axis: one ghost layer on each side of every active axis, and along x
-    /// a lead of one cache line (the ghost is its last cell) so that rows start aligned
+    /// padded size per axis: one ghost layer on each side of every active axis. Rows are not
+    /// padded to whole cache lines: a lead of one line before each row (so that rows start
+    /// aligned) made D3Q19 f32 lattices of 64^3 and 128^3 cells 1.4-1.5x slower to sweep
+    /// (rows of 96 and 160 values instead of 66 and 130; docs/performance.md)
     pub(crate) padded: [usize; 3],
     /// padded coordinate of the first interior cell per axis
     pub(crate) first: [usize; 3],
@@ -191,17 +193,12 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
                 }
             }
         }
-        let lead = buffer::ALIGN / std::mem::size_of::<T>();
         let n = settings.cells;
         let mut padded = [1usize; 3];
         let mut first = [0usize; 3];
         for a in 0..settings.dim {
-            first[a] = if a == 0 { lead } else { 1 };
-            padded[a] = if a == 0 {
-                (lead + n[0] + 1).div_ceil(lead) * lead
-            } else {
-                n[a] + 2
-            };
+            first[a] = 1;
+            padded[a] = n[a] + 2;
         }
         let strides = [1, padded[0], padded[0] * padded[1]];
         let cells = padded[0] * padded[1] * padded[2];
@@ -217,6 +214,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
             ));
         };
         let n_int = settings.cells.iter().product();
+        let streamed = stream_by_default(2 * total * std::mem::size_of::<T>());
         let mut lbm = Lbm {
             offsets: pull_offsets::<L>(plane, strides),
             settings,
@@ -235,11 +233,9 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
             interior_fluid_cells: 0,
             links: boundary::Links::default(),
             isa: Isa::detect(),
-            stream_stores: stream_by_default(2 * total * std::mem::size_of::<T>()),
+            stream_stores: streamed,
             // lattices streamed by default (not by GRANFLOW_LBM_STREAM) are tried both ways
-            store_trial: (stream_override().is_none()
-                && stream_by_default(2 * total * std::mem::size_of::<T>()))
-            .then(StoreTrial::default),
+            store_trial: (stream_override().is_none() && streamed).then(StoreTrial::default),
             seconds_moving_links: 0.0,
             steps: 0,
             _lattice: std::marker::PhantomData,
@@ -424,15 +420,14 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
     /// cell changes read fluid cells only.
     fn rebuild_sweep_runs(&mut self) {
         let w = kernel::chunk_width(self.isa, std::mem::size_of::<T>());
-        debug_assert!(self.first[0].is_multiple_of(w) && self.strides[1].is_multiple_of(w));
         let n0 = self.settings.cells[0];
         self.sweep_runs.clear();
         let mut row_end = 0;
         for r in &self.runs {
-            // rows start on a cache line (a multiple of w): align within the row
+            // chunks counted from the row's first interior cell
             let row = r.start - r.start % self.strides[1] + self.first[0];
             let (start, end) = (r.start - (r.start - row) % w, r.start + r.len);
-            let end = (end.div_ceil(w) * w).min(row + n0);
+            let end = row + ((end - row).div_ceil(w) * w).min(n0);
             match self.sweep_runs.last_mut() {
                 Some(last) if row_end == row + n0 && start <= last.start + last.len => {
                     last.len = end - last.start;

@@ -800,7 +800,7 @@ mod tests {
     #[test]
     fn widened_runs_cover_each_fluid_cell_once_in_whole_chunks() {
         // the sweep's runs: every fluid cell in exactly one, none outside the interior of
-        // its row, none overlapping, each starting on a chunk boundary, for every
+        // its row, none overlapping, each starting on a chunk boundary of its row, for every
         // instruction set this CPU has, in f64 and f32, after cells change (and the rows
         // rebuilt alone after a change equal a rebuild of all rows)
         fn check<T: Real>(l: &mut Lbm<D3Q19, T>) {
@@ -815,7 +815,8 @@ mod tests {
                 let w = super::super::kernel::chunk_width(isa, std::mem::size_of::<T>());
                 let mut count = vec![0u8; l.tag.len()];
                 for r in &l.sweep_runs {
-                    assert_eq!(r.start % w, 0, "{isa:?}: run at {}", r.start);
+                    let row = r.start - r.start % l.strides[1] + l.first[0];
+                    assert_eq!((r.start - row) % w, 0, "{isa:?}: run at {}", r.start);
                     for c in &mut count[r.start..r.start + r.len] {
                         *c += 1;
                     }
