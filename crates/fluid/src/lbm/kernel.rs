@@ -27,9 +27,10 @@
 //! The x-loop is split into chunks of `W` cells held in local arrays, so that every
 //! arithmetic line is a loop over lanes that the compiler turns into vector instructions;
 //! no modulo or neighbour test stays in the loop (the ghost layers and the boundary links of
-//! [`super::boundary`] are filled before the sweep). A chunk of one cell finishes each row,
-//! computing exactly the same operations in the same order, so results do not depend on the
-//! vector width or the thread count.
+//! [`super::boundary`] are filled before the sweep). A run's last chunk overlaps the one
+//! before it where the run is not a whole number of chunks, and runs shorter than a chunk go
+//! cell by cell; every lane computes exactly the same operations in the same order, so
+//! results do not depend on the vector width or the thread count.
 
 use super::lattice::{Lattice, Real};
 
