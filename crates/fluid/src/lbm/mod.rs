@@ -109,16 +109,15 @@ pub(crate) const GHOST: u8 = 1;
 /// first boundary tag: `BOUNDARY + 2 * axis + side` for the faces, `OBSTACLE` for masks
 pub(crate) const BOUNDARY: u8 = 2;
 pub(crate) const OBSTACLE: u8 = BOUNDARY + 6;
-/// row padding, never read
-pub(crate) const PAD: u8 = 255;
 
 /// A lattice Boltzmann fluid on velocity set `L` in precision `T`.
 pub struct Lbm<L: Lattice, T: Real> {
     pub settings: LbmSettings,
     /// padded size per axis: one ghost layer on each side of every active axis. Rows are not
     /// padded to whole cache lines: a lead of one line before each row (so that rows start
-    /// aligned) made D3Q19 f32 lattices of 64^3 and 128^3 cells 1.4-1.5x slower to sweep
-    /// (rows of 96 and 160 values instead of 66 and 130; docs/performance.md)
+    /// aligned) made D3Q19 f32 lattices of 64^3 and 128^3 cells 1.4-1.5x slower to sweep in
+    /// a stand-alone copy of the kernel (rows of 96 and 160 values instead of 66 and 130;
+    /// docs/performance.md)
     pub(crate) padded: [usize; 3],
     /// padded coordinate of the first interior cell per axis
     pub(crate) first: [usize; 3],
@@ -297,20 +296,15 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
                     let pc = [x, y, z];
                     let g = self.first;
                     let mut outside: Vec<(usize, usize)> = Vec::new();
-                    let mut pad = false;
                     for a in 0..dim {
                         if pc[a] + 1 == g[a] {
                             outside.push((a, 0));
                         } else if pc[a] == g[a] + n[a] {
                             outside.push((a, 1));
-                        } else if pc[a] < g[a] || pc[a] > g[a] + n[a] {
-                            pad = true;
                         }
                     }
                     let idx = x + self.strides[1] * y + self.strides[2] * z;
-                    self.tag[idx] = if pad {
-                        PAD
-                    } else if outside.is_empty() {
+                    self.tag[idx] = if outside.is_empty() {
                         let i = (pc[0] - g[0]) + n[0] * ((pc[1] - g[1]) + n[1] * (pc[2] - g[2]));
                         if self.obstacle[i] { OBSTACLE } else { FLUID }
                     } else {
