@@ -3,7 +3,9 @@
 # lbm-d3q19-128.toml, lbm-d2q9-2048.toml), lbmpy 2.0 (AVX-512 kernel only, without its ghost
 # copy; its AVX2 kernel on CPUs without AVX-512) and the plain C kernel of
 # ../shared/peers/lbm, plus that folder's STREAM program for the roofline (copy incl.
-# write-allocate / 3QS, 1 and 2 threads). Periodic boxes, omega 1.8.
+# write-allocate / 3QS, 1 and 2 threads; and the in-place bound copy+WA / 2QS, the traffic of
+# granflow's in-place AA steps, which read every line before writing it). Periodic boxes,
+# omega 1.8.
 # Prints a Markdown table of MLUPS per configuration and thread count.
 #
 #   bash bench/compare_lbm.sh            # SECS=4 per run; SIZES="64 128 200"; THREADS="1 2"
@@ -85,8 +87,8 @@ import sys
 rows = [l.rstrip('\n').split('\t') for l in open(sys.argv[1]) if l.strip() and not l.startswith('#')]
 bw = {r[1]: float(r[2]) for r in rows if r[0] == 'stream'}
 bytes_per = {('D3Q19','f64'): 19*8, ('D3Q19','f32'): 19*4, ('D2Q9','f64'): 9*8, ('D2Q9','f32'): 9*4}
-print('| lattice | size | precision | collision | threads | granflow MLUPS | lbmpy MLUPS | plain C MLUPS | granflow / lbmpy | granflow / C | roofline (copy+WA / 3QS) | granflow % of roofline |')
-print('|---|---|---|---|---|---|---|---|---|---|---|---|')
+print('| lattice | size | precision | collision | threads | granflow MLUPS | lbmpy MLUPS | plain C MLUPS | granflow / lbmpy | granflow / C | roofline (copy+WA / 3QS) | granflow % of roofline | granflow % of in-place bound (copy+WA / 2QS) |')
+print('|---|---|---|---|---|---|---|---|---|---|---|---|---|')
 for r in rows:
     if r[0] == 'stream': continue
     lat, n, p, c, t, g, l, cr = r
@@ -96,5 +98,5 @@ for r in rows:
         except: return None
     G, L, C = f(g), f(l), f(cr)
     ratio = lambda a, b: f'{a / b:.2f}' if a and b else '-'
-    print(f'| {lat} | {n} | {p} | {c} | {t} | {g} | {l} | {cr} | {ratio(G, L)} | {ratio(G, C)} | {roof:.1f} | {100 * G / roof:.0f}% |' if G else f'| {lat} | {n} | {p} | {c} | {t} | {g} | {l} | {cr} | - | - | {roof:.1f} | - |')
+    print(f'| {lat} | {n} | {p} | {c} | {t} | {g} | {l} | {cr} | {ratio(G, L)} | {ratio(G, C)} | {roof:.1f} | {100 * G / roof:.0f}% | {100 * G / (1.5 * roof):.0f}% |' if G else f'| {lat} | {n} | {p} | {c} | {t} | {g} | {l} | {cr} | - | - | {roof:.1f} | - | - |')
 PY

@@ -436,13 +436,14 @@ pub fn run_lbm_case(
     let time = |lf: &dyn LatticeFluid| lf.steps() as f64 * dt;
 
     observer.message(&format!(
-        "case `{}`: lattice Boltzmann {} on {:?} cells, {} collision, {} ({} kernel)",
+        "case `{}`: lattice Boltzmann {} on {:?} cells, {} collision, {} ({} kernel, {} pattern)",
         case.run.name,
         lf.lattice(),
         &grid.cells[..grid.dim],
         collision,
         lf.precision(),
-        lf.isa()
+        lf.isa(),
+        lf.pattern()
     ));
     for (k, v) in &derived {
         observer.message(&format!("  {k:<34} {v:.6e}"));
@@ -651,6 +652,7 @@ pub fn run_lbm_case(
         "mlups": state.cell_steps / state.loop_s.max(1e-12) / 1e6,
         "cell_steps_per_s": state.cell_steps / state.loop_s.max(1e-12),
         "isa": lf.isa(),
+        "pattern": lf.pattern(),
         "threads": rayon::current_num_threads(),
     });
     finish(

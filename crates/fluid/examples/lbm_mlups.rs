@@ -1,5 +1,7 @@
 //! Kernel throughput of the lattice Boltzmann step on a periodic box, in million lattice
 //! updates per second: `cargo run --release -p granflow-fluid --example lbm_mlups -- d3q19 f64 128 20 trt` (or bgk, regularized).
+//! `SPLIT=1` also prints the seconds of the even and the odd timed steps (the two in-place
+//! steps of the AA pattern); `GRANFLOW_LBM_PATTERN=two-lattice` turns the AA pattern off.
 
 use granflow_fluid::lbm::{Collision, LbmBoundary, LbmSettings, new_lattice_fluid};
 use std::time::Instant;
@@ -31,15 +33,25 @@ fn main() {
         lbm.step();
     }
     let t = Instant::now();
-    for _ in 0..steps {
+    let mut split = [0.0f64; 2];
+    for n in 0..steps {
+        let t1 = Instant::now();
         lbm.step();
+        split[n % 2] += t1.elapsed().as_secs_f64();
     }
     let s = t.elapsed().as_secs_f64();
+    if std::env::var("SPLIT").is_ok() {
+        eprintln!(
+            "seconds in steps 0, 2, ..: {:.4}; in steps 1, 3, ..: {:.4}",
+            split[0], split[1]
+        );
+    }
     let cells: usize = cells.iter().product();
     println!(
-        "{lattice} {precision} {n} {:?} isa={} threads={}: {:.1} MLUPS",
+        "{lattice} {precision} {n} {:?} isa={} pattern={} threads={}: {:.1} MLUPS",
         collision,
         lbm.isa(),
+        lbm.pattern(),
         rayon::current_num_threads(),
         (cells * steps) as f64 / s / 1e6
     );

@@ -407,6 +407,7 @@ fn every_instruction_set_gives_the_portable_kernels_bits() {
         isa: Isa,
         stream: bool,
     ) -> Vec<u64> {
+        // streaming stores are for the two-lattice step; the in-place step has none
         let s = LbmSettings {
             cells: [27, 13, 11],
             dim: 3,
@@ -418,6 +419,7 @@ fn every_instruction_set_gives_the_portable_kernels_bits() {
         let mut lbm = Lbm::<D3Q19, T>::new(s).unwrap();
         lbm.set_isa(isa).unwrap();
         lbm.set_stream_stores(stream);
+        lbm.set_in_place(!stream);
         lbm.set_obstacles(&|c| (c[0] as i64 - 9).pow(2) + (c[1] as i64 - 6).pow(2) < 10);
         lbm.set_equilibrium(&swirl(27, 0.04));
         for _ in 0..30 {
@@ -449,4 +451,155 @@ fn every_instruction_set_gives_the_portable_kernels_bits() {
             );
         }
     }
+}
+
+#[test]
+fn in_place_steps_give_the_two_lattice_bits() {
+    // The in-place (AA) steps read the same values per cell and do the same arithmetic as
+    // the two-lattice pull (kernel::Access), with the boundary values moved back after each
+    // streamed step (boundary::unfill). So a flow with periodic faces, a resting and a
+    // moving wall, obstacles cut by the periodic faces and a body force must come out bit
+    // for bit the same after odd and even step counts (the two states of the AA pattern),
+    // in every diagnostic: fields, totals, the momentum exchange of the obstacle links;
+    // and a checkpoint taken between the two in-place steps must continue the same bits.
+    use granflow_fluid::lbm::LatticeFluid;
+    use granflow_fluid::lbm::lattice::{D3Q27, Lattice, Real};
+    struct Out {
+        fields: Vec<u64>,
+        totals: Vec<u64>,
+        exchange: Vec<u64>,
+    }
+    fn lattice<L: Lattice, T: Real>(collision: Collision, in_place: bool) -> Lbm<L, T> {
+        let lid = LbmBoundary::Wall {
+            velocity: [0.03, 0.0, 0.0],
+        };
+        let (cells, z) = if L::D == 3 {
+            ([34, 33, 31], [P, P])
+        } else {
+            ([70, 41, 1], [P, P])
+        };
+        let s = LbmSettings {
+            cells,
+            dim: L::D,
+            tau: 0.6,
+            collision,
+            force: [2e-6, 0.0, if L::D == 3 { -1e-6 } else { 0.0 }],
+            boundaries: [[P, P], [WALL, lid], z],
+        };
+        let mut lbm = Lbm::<L, T>::new(s).unwrap();
+        lbm.set_in_place(in_place);
+        lbm.set_obstacles(&|c| {
+            let d2 = (c[0] as f64 - 1.0).powi(2)
+                + (c[1] as f64 - 12.0).powi(2)
+                + if L::D == 3 {
+                    (c[2] as f64 - 29.5).powi(2)
+                } else {
+                    0.0
+                };
+            d2 < 25.0 || (c[0] > 20 && c[0] < 24 && c[1] < 5)
+        });
+        lbm.set_equilibrium(&swirl(cells[0], 0.03));
+        lbm
+    }
+    fn out<L: Lattice, T: Real>(lbm: &Lbm<L, T>) -> Out {
+        let (rho, u) = lbm.fields();
+        let (m, j) = lbm.totals();
+        let mut exchange = Vec::new();
+        lbm.obstacle_exchange(&mut |x, q, m| {
+            exchange.extend(x.iter().map(|&i| i as u64));
+            exchange.push(q as u64);
+            exchange.push(m.to_bits());
+        });
+        Out {
+            fields: rho
+                .iter()
+                .chain(u.iter().flatten())
+                .map(|x| x.to_bits())
+                .collect(),
+            totals: std::iter::once(m).chain(j).map(|x| x.to_bits()).collect(),
+            exchange,
+        }
+    }
+    fn check<L: Lattice, T: Real>(collision: Collision, threads: usize) {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut aa = lattice::<L, T>(collision, true);
+            let mut two = lattice::<L, T>(collision, false);
+            assert_eq!((aa.pattern(), two.pattern()), ("aa", "two-lattice"));
+            let mut checkpoint = None;
+            for n in 1..=11 {
+                aa.step();
+                two.step();
+                let (a, b) = (out(&aa), out(&two));
+                let what = format!("{} {} {collision:?}, step {n}", L::NAME, T::NAME);
+                assert!(a.fields == b.fields, "fields: {what}");
+                assert!(a.totals == b.totals, "totals: {what}");
+                assert!(
+                    !a.exchange.is_empty() && a.exchange == b.exchange,
+                    "exchange: {what}"
+                );
+                if n == 5 {
+                    checkpoint = Some(LatticeFluid::populations(&aa));
+                }
+            }
+            // a restart from step 5 (state S) continues both ways with the same bits
+            for in_place in [true, false] {
+                let mut again = lattice::<L, T>(collision, in_place);
+                LatticeFluid::restore(&mut again, checkpoint.as_ref().unwrap()).unwrap();
+                for _ in 5..11 {
+                    again.step();
+                }
+                assert!(
+                    out(&again).fields == out(&aa).fields,
+                    "restart, in place {in_place}"
+                );
+            }
+        });
+    }
+    for threads in [1, 2] {
+        check::<D3Q19, f64>(Collision::Trt { magic: 0.25 }, threads);
+        check::<D3Q19, f32>(Collision::Regularized, threads);
+    }
+    check::<D2Q9, f32>(Collision::Bgk, 1);
+    check::<D3Q27, f64>(Collision::Trt { magic: 3.0 / 16.0 }, 1);
+}
+
+#[test]
+fn interpolated_links_fall_back_to_two_lattices_with_the_same_bits() {
+    // Bouzidi's interpolated bounce-back reads a second population, which the in-place
+    // pattern cannot move back: such a lattice steps between two lattices, switching
+    // mid-run (from either state of the AA pattern) without changing a bit
+    let s = LbmSettings {
+        cells: [24, 18, 16],
+        dim: 3,
+        tau: 0.65,
+        collision: Collision::Trt { magic: 0.25 },
+        force: [1e-5, 0.0, 0.0],
+        boundaries: [[P, P], [WALL, WALL], [P, P]],
+    };
+    let run = |in_place: bool, switch_at: usize| {
+        let mut lbm = Lbm::<D3Q19, f64>::new(s.clone()).unwrap();
+        lbm.set_in_place(in_place);
+        lbm.set_obstacles(&|c| (c[0] as i64 - 12).pow(2) + (c[1] as i64 - 9).pow(2) < 12);
+        lbm.set_equilibrium(&swirl(24, 0.03));
+        for n in 0..12 {
+            if n == switch_at {
+                lbm.set_obstacle_wall_distance(&|x, q| 0.3 + 0.05 * ((x[2] + q) % 9) as f64);
+                assert_eq!(lbm.pattern(), "two-lattice");
+            }
+            lbm.step();
+        }
+        let (rho, u) = lbm.fields();
+        rho.iter()
+            .chain(u.iter().flatten())
+            .map(|x| x.to_bits())
+            .collect::<Vec<u64>>()
+    };
+    let reference = run(false, 4);
+    assert!(run(true, 4) == reference, "switched in state C");
+    assert!(run(true, 5) != reference, "a later switch is another run");
+    assert!(run(true, 5) == run(false, 5), "switched in state S");
 }

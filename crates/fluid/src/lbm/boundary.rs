@@ -279,11 +279,57 @@ pub(crate) fn fill_with<L: Lattice, T: Real>(lbm: &mut Lbm<L, T>, obstacles: boo
     lbm.links = links;
 }
 
+/// After a streamed in-place sweep (the AA pattern, [`super::kernel`]): the values
+/// the sweep wrote into the ghost layer and the solid cells go to the fluid slots that the
+/// next (local) sweep reads. A fluid cell x pushed f*_qbar(x) to P_q(x - c_q), the slot it
+/// read its f_q from; where x - c_q is a periodic ghost, [`periodic_copy`] backwards moves
+/// it to the periodic image, and where it is solid the link of [`fill`] runs backwards,
+/// P_qbar(x) = P_q(x - c_q) + 2 w_q rho_w (c_q . u_w) / c_s^2: the value the two-lattice
+/// step's fill writes, computed the same way, in the slot the next sweep reads for f_q(x).
+/// Only halfway links can run backwards ([`Lbm::in_place_possible`]).
+pub(crate) fn unfill<L: Lattice, T: Real>(lbm: &mut Lbm<L, T>) {
+    periodic_copy_with(lbm, true);
+    let links = std::mem::take(&mut lbm.links);
+    let back = |b: &Bounce<T>, f: *mut T| {
+        debug_assert!(b.second == b.source);
+        // SAFETY: the links' indices lie inside the population buffer; each source (a fluid
+        // slot) is written by its link alone, and no link writes a target
+        unsafe {
+            let v = *f.add(b.target);
+            *f.add(b.source) = b.w1 * v + b.w2 * v + b.add;
+        }
+    };
+    if links.bounce.len() < 1 << 14 {
+        let f = lbm.f.as_mut_ptr();
+        for b in &links.bounce {
+            back(b, f);
+        }
+    } else {
+        use rayon::prelude::*;
+        let f = super::kernel::Dst(lbm.f.as_mut_ptr());
+        links.bounce.par_chunks(4096).for_each(|chunk| {
+            let f = &f;
+            for b in chunk {
+                back(b, f.0);
+            }
+        });
+    }
+    lbm.links = links;
+}
+
 /// The periodic ghost layers: every population moving inward across a periodic side gets
 /// the value leaving through the opposite side. Each population's plane is copied within
 /// itself, axis after axis (ghost layers included on the axes done before, so that edges
 /// and corners wrap too), so the planes go to the threads independently.
 fn periodic_copy<L: Lattice, T: Real>(lbm: &mut Lbm<L, T>) {
+    periodic_copy_with(lbm, false)
+}
+
+/// [`periodic_copy`], or with `back` the same copies reversed (image from ghost, axes in
+/// the opposite order): after a streamed in-place sweep the ghost slots of the inward
+/// movers hold what the cells beside them pushed out, and their images are the slots
+/// that should receive it.
+fn periodic_copy_with<L: Lattice, T: Real>(lbm: &mut Lbm<L, T>, back: bool) {
     let s = &lbm.settings;
     let (dim, n, g, st, plane) = (s.dim, s.cells, lbm.first, lbm.strides, lbm.plane);
     let periodic: [bool; 3] =
@@ -292,12 +338,17 @@ fn periodic_copy<L: Lattice, T: Real>(lbm: &mut Lbm<L, T>) {
         return;
     }
     let copy_plane = |q: usize, f: &mut [T]| {
-        for a in (0..dim).filter(|&a| periodic[a]) {
+        for i in 0..dim {
+            let a = if back { dim - 1 - i } else { i };
+            if !periodic[a] {
+                continue;
+            }
             let c = L::C[q][a];
             if c == 0 {
                 continue;
             }
-            // ghost layers included on the axes done before, interior only on those after
+            // ghost layers included on the axes below a, interior only on those above (done
+            // before a forwards, after it backwards)
             let range = |b: usize| {
                 if b == a || b >= dim {
                     0..1
@@ -313,6 +364,7 @@ fn periodic_copy<L: Lattice, T: Real>(lbm: &mut Lbm<L, T>) {
             } else {
                 (g[a] + n[a], g[a])
             };
+            let (to, from) = if back { (from, to) } else { (to, from) };
             if a == 0 {
                 for z in range(2) {
                     for y in range(1) {

@@ -17,7 +17,10 @@ pub const ALIGN: usize = 64;
 pub const HUGE_PAGE: usize = 2 << 20;
 
 pub struct AlignedBuf<T: Copy> {
+    /// the allocation
     ptr: NonNull<T>,
+    /// values before the array's first one (see [`AlignedBuf::zeroed_skewed`])
+    skew: usize,
     len: usize,
 }
 
@@ -28,7 +31,19 @@ unsafe impl<T: Copy + Sync> Sync for AlignedBuf<T> {}
 impl<T: Copy> AlignedBuf<T> {
     /// `len` zero bytes of `T` (all supported `T` are floats, whose zero bits are 0.0).
     pub fn zeroed(len: usize) -> Self {
-        let layout = Self::layout(len);
+        Self::zeroed_skewed(len, 0)
+    }
+
+    /// As [`AlignedBuf::zeroed`], the array starting `skew` values after the allocation's
+    /// aligned start (`skew * size_of::<T>()` must be a multiple of [`ALIGN`]): a second
+    /// lattice skewed by half a 4 KiB page keeps its populations off the 4 KiB-aliased
+    /// addresses of the first's (see `Lbm::new`).
+    pub fn zeroed_skewed(len: usize, skew: usize) -> Self {
+        assert!(
+            (skew * std::mem::size_of::<T>()).is_multiple_of(ALIGN),
+            "skew off the alignment"
+        );
+        let layout = Self::layout(len + skew);
         let ptr = if layout.size() == 0 {
             NonNull::<T>::dangling().as_ptr()
         } else if layout.align() == HUGE_PAGE {
@@ -55,7 +70,7 @@ impl<T: Copy> AlignedBuf<T> {
         };
         // SAFETY: non-null (checked above, or dangling for size 0)
         let ptr = unsafe { NonNull::new_unchecked(ptr) };
-        AlignedBuf { ptr, len }
+        AlignedBuf { ptr, skew, len }
     }
 
     fn layout(len: usize) -> Layout {
@@ -67,7 +82,7 @@ impl<T: Copy> AlignedBuf<T> {
 
 impl<T: Copy> Drop for AlignedBuf<T> {
     fn drop(&mut self) {
-        let layout = Self::layout(self.len);
+        let layout = Self::layout(self.len + self.skew);
         if layout.size() != 0 {
             // SAFETY: allocated in `zeroed` with this layout
             unsafe { dealloc(self.ptr.as_ptr() as *mut u8, layout) };
@@ -78,14 +93,14 @@ impl<T: Copy> Drop for AlignedBuf<T> {
 impl<T: Copy> Deref for AlignedBuf<T> {
     type Target = [T];
     fn deref(&self) -> &[T] {
-        // SAFETY: ptr is valid for len initialised elements
-        unsafe { std::slice::from_raw_parts(self.ptr.as_ptr(), self.len) }
+        // SAFETY: the allocation holds skew + len initialised elements
+        unsafe { std::slice::from_raw_parts(self.ptr.as_ptr().add(self.skew), self.len) }
     }
 }
 
 impl<T: Copy> DerefMut for AlignedBuf<T> {
     fn deref_mut(&mut self) -> &mut [T] {
-        // SAFETY: ptr is valid for len initialised elements, uniquely borrowed
-        unsafe { std::slice::from_raw_parts_mut(self.ptr.as_ptr(), self.len) }
+        // SAFETY: the allocation holds skew + len initialised elements, uniquely borrowed
+        unsafe { std::slice::from_raw_parts_mut(self.ptr.as_ptr().add(self.skew), self.len) }
     }
 }

@@ -32,6 +32,23 @@
 //! cell by cell; every lane computes exactly the same operations in the same order, so
 //! results do not depend on the vector width or the thread count.
 
+//!
+//! The same chunk serves the two patterns of memory access (`IP`). With P_q(x) the value
+//! at `q * plane + x`, the lattice between steps holds the post-collision populations in
+//! place, P_q(x) = f*_q(x) ("state C"):
+//! - two lattices (`IP = false`): f_q(x) = P_q(x - c_q) pulled from one lattice, f*_q(x)
+//!   written to the same place in the other;
+//! - in place (`IP = true`), the AA pattern of Bailey, Myre, Walsh, Lilja & Saar (2009),
+//!   Proc. 38th Int. Conf. Parallel Processing (ICPP), 550, in the labels of state C: each
+//!   f*_q goes to the slot that f_qbar was read from. With the pull offsets ([`pull_offsets`])
+//!   a step reads f_q(x) = P_q(x - c_q) and writes f*_q(x) to P_qbar(x + c_q) ("state S",
+//!   streamed and swapped); with the local offsets ([`local_offsets`]) the next step reads
+//!   f_q(x) = P_qbar(x) and writes f*_q(x) to P_q(x), state C again. A cell reads and writes
+//!   the same slots, those of different cells are disjoint, so one lattice suffices, the
+//!   cells of a step may go in any order and threads, and no line is read for ownership
+//!   before it is written: 2 Q values of memory traffic a cell where two lattices with
+//!   ordinary stores move 3 Q. A cell must not be updated twice in one step.
+
 use super::lattice::{Lattice, Real};
 
 /// A contiguous run of fluid cells along x: `len` cells from padded index `start`.
@@ -102,12 +119,14 @@ impl<T> Src<T> {
 /// Largest velocity count of the supported sets (D3Q27).
 const QMAX: usize = 27;
 
-/// Updates the runs of `runs`: pulls from `src`, collides, writes to `dst`.
+/// Updates the runs of `runs`: reads from `src` at `offsets`, collides, writes to `dst`
+/// (in place, `IP`: back into `src`, see the module comment).
 ///
 /// # Safety
-/// `dst` must point to a lattice of the same size as `src`, and no other thread may write
-/// the cells of `runs` concurrently. `offsets[q]` must keep every pulled index inside `src`
-/// (true for interior cells of a lattice with one ghost layer).
+/// `dst` must point to a lattice of the same size as `src` (be `src` itself for `IP`), and
+/// no other thread may touch the slots the cells of `runs` read and write concurrently.
+/// `offsets[q]` must keep every index inside `src` (true for interior cells of a lattice
+/// with one ghost layer).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 pub unsafe fn sweep_runs<
@@ -117,6 +136,7 @@ pub unsafe fn sweep_runs<
     const NT: Store,
     const REG: bool,
     const FORCE: bool,
+    const IP: bool,
 >(
     stream: bool,
     runs: &[Run],
@@ -130,7 +150,7 @@ pub unsafe fn sweep_runs<
         if run.len < W {
             for x in 0..run.len {
                 unsafe {
-                    chunk::<L, T, 1, NT, REG, FORCE>(
+                    chunk::<L, T, 1, NT, REG, FORCE, IP>(
                         false,
                         src,
                         dst,
@@ -143,29 +163,54 @@ pub unsafe fn sweep_runs<
             }
             continue;
         }
-        // Chunks run from the run's first cell, and a run whose length is not a multiple of
-        // W ends with one chunk over its last W cells, overlapping the one before: a cell
-        // computed twice gets the same bits twice (it reads only the other lattice), and
-        // costs less than single cells (a row of 200 f32 in chunks of 16 left 8 single
-        // cells: a fifth of the sweep). Non-temporal stores need line-aligned chunks: with
+        // Chunks run from the run's first cell, and between two lattices a run whose length
+        // is not a multiple of W ends with one chunk over its last W cells, overlapping the
+        // one before: a cell computed twice gets the same bits twice (it reads only the
+        // other lattice), and costs less than single cells (a row of 200 f32 in chunks of
+        // 16 left 8 single cells: a fifth of the sweep). In place a cell must be updated
+        // once: the rest goes cell by cell. Non-temporal stores need line-aligned chunks: with
         // them a run off the chunk grid starts with one unaligned chunk (ordinary stores)
         // over its first W cells, overlapping the aligned ones.
         let head = if stream { (W - run.start % W) % W } else { 0 };
         if head > 0 {
             unsafe {
-                chunk::<L, T, W, NT, REG, FORCE>(false, src, dst, plane, offsets, run.start, k)
+                chunk::<L, T, W, NT, REG, FORCE, IP>(false, src, dst, plane, offsets, run.start, k)
             };
         }
         let mut x = head;
         while x + W <= run.len {
             unsafe {
-                chunk::<L, T, W, NT, REG, FORCE>(stream, src, dst, plane, offsets, run.start + x, k)
+                chunk::<L, T, W, NT, REG, FORCE, IP>(
+                    stream,
+                    src,
+                    dst,
+                    plane,
+                    offsets,
+                    run.start + x,
+                    k,
+                )
             };
             x += W;
         }
-        if x < run.len {
+        if IP {
+            for x in x..run.len {
+                unsafe {
+                    chunk::<L, T, 1, NT, REG, FORCE, IP>(
+                        false,
+                        src,
+                        dst,
+                        plane,
+                        offsets,
+                        run.start + x,
+                        k,
+                    )
+                };
+            }
+        } else if x < run.len {
             let last = run.start + run.len - W;
-            unsafe { chunk::<L, T, W, NT, REG, FORCE>(false, src, dst, plane, offsets, last, k) };
+            unsafe {
+                chunk::<L, T, W, NT, REG, FORCE, IP>(false, src, dst, plane, offsets, last, k)
+            };
         }
     }
 }
@@ -176,7 +221,7 @@ pub unsafe fn sweep_runs<
 /// # Safety
 /// As [`sweep_runs`].
 #[inline(always)]
-unsafe fn sweep_operator<L: Lattice, T: Real, const W: usize, const NT: Store>(
+unsafe fn sweep_operator<L: Lattice, T: Real, const W: usize, const NT: Store, const IP: bool>(
     stream: bool,
     runs: &[Run],
     src: Src<T>,
@@ -187,11 +232,11 @@ unsafe fn sweep_operator<L: Lattice, T: Real, const W: usize, const NT: Store>(
 ) {
     unsafe {
         if k.regularized {
-            sweep_runs::<L, T, W, NT, true, true>(stream, runs, src, dst, plane, offsets, k);
+            sweep_runs::<L, T, W, NT, true, true, IP>(stream, runs, src, dst, plane, offsets, k);
         } else if k.forced {
-            sweep_runs::<L, T, W, NT, false, true>(stream, runs, src, dst, plane, offsets, k);
+            sweep_runs::<L, T, W, NT, false, true, IP>(stream, runs, src, dst, plane, offsets, k);
         } else {
-            sweep_runs::<L, T, W, NT, false, false>(stream, runs, src, dst, plane, offsets, k);
+            sweep_runs::<L, T, W, NT, false, false, IP>(stream, runs, src, dst, plane, offsets, k);
         }
     }
 }
@@ -252,7 +297,7 @@ macro_rules! unroll {
     };
 }
 
-/// One chunk of `W` cells from padded index `cell`; see [`pull_offsets`] for `offsets`.
+/// One chunk of `W` cells from padded index `cell`; see [`pull_offsets`] and [`local_offsets`] for `offsets`.
 /// Without `FORCE` the Guo terms are left out (`k.force` must be zero): the same operations
 /// otherwise, so the same bits as with them at zero force, up to the sign of a zero.
 #[inline(always)]
@@ -263,6 +308,7 @@ unsafe fn chunk<
     const NT: Store,
     const REG: bool,
     const FORCE: bool,
+    const IP: bool,
 >(
     nt: bool,
     src: Src<T>,
@@ -279,6 +325,14 @@ unsafe fn chunk<
         // SAFETY: interior cells pull from inside the padded lattice (caller's contract)
         v.copy_from_slice(unsafe { src.values(cell + offsets[q] - plane, W) });
         v
+    };
+    // where f*_q goes: in place the slot f_qbar was read from, else its own slot
+    let put = |q: usize| {
+        if IP {
+            cell + offsets[L::opposite(q)] - plane
+        } else {
+            q * plane + cell
+        }
     };
     // The TRT/BGK update loads each population twice, for the moments and again (from
     // the first level of cache) for its relaxation, so that only the moments stay live
@@ -381,7 +435,7 @@ unsafe fn chunk<
     }
     let out = dst.0;
     if REG {
-        unsafe { regularized::<L, T, W, NT>(nt, &f, &rho, &u, &omu, &uf, out, plane, cell, k) };
+        unsafe { regularized::<L, T, W, NT>(nt, &f, &rho, &u, &omu, &uf, out, &put, k) };
         return;
     }
     let half_plus = T::of(0.5) * k.omega_plus;
@@ -399,7 +453,7 @@ unsafe fn chunk<
                 f0[l] + relax
             };
         }
-        unsafe { store::<T, W, NT>(nt, out.add(cell), &o) };
+        unsafe { store::<T, W, NT>(nt, out.add(put(0)), &o) };
     }
     let nine_half = T::of(4.5);
     unroll!(q in 1..h + 1 => {
@@ -451,8 +505,8 @@ unsafe fn chunk<
         }
         // SAFETY: the chunk's cells belong to this task (caller's contract)
         unsafe {
-            store::<T, W, NT>(nt, out.add(q * plane + cell), &oq);
-            store::<T, W, NT>(nt, out.add(qb * plane + cell), &ob);
+            store::<T, W, NT>(nt, out.add(put(q)), &oq);
+            store::<T, W, NT>(nt, out.add(put(qb)), &ob);
         }
     });
 }
@@ -469,8 +523,7 @@ unsafe fn regularized<L: Lattice, T: Real, const W: usize, const NT: Store>(
     omu: &[T; W],
     uf: &[T; W],
     out: *mut T,
-    plane: usize,
-    cell: usize,
+    put: &impl Fn(usize) -> usize,
     k: &Coefficients<T>,
 ) {
     let h = (L::Q - 1) / 2;
@@ -526,7 +579,7 @@ unsafe fn regularized<L: Lattice, T: Real, const W: usize, const NT: Store>(
             let eq = rho[l] * omu[l] - T::of(1.5) * uf[l];
             o[l] = w0 * (eq - relax * trace[l] * third);
         }
-        unsafe { store::<T, W, NT>(nt, out.add(cell), &o) };
+        unsafe { store::<T, W, NT>(nt, out.add(put(0)), &o) };
     }
     unroll!(q in 1..h + 1 => {
         let qb = q + h;
@@ -572,8 +625,8 @@ unsafe fn regularized<L: Lattice, T: Real, const W: usize, const NT: Store>(
         }
         // SAFETY: the chunk's cells belong to this task (caller's contract)
         unsafe {
-            store::<T, W, NT>(nt, out.add(q * plane + cell), &oq);
-            store::<T, W, NT>(nt, out.add(qb * plane + cell), &ob);
+            store::<T, W, NT>(nt, out.add(put(q)), &oq);
+            store::<T, W, NT>(nt, out.add(put(qb)), &ob);
         }
     });
 }
@@ -590,13 +643,23 @@ pub fn pull_offsets<L: Lattice>(plane: usize, strides: [usize; 3]) -> [usize; QM
     o
 }
 
+/// Offsets for the local in-place step (state S to C, module comment): population q of
+/// cell x read at `x + offsets[q] - plane = qbar * plane + x`.
+pub fn local_offsets<L: Lattice>(plane: usize) -> [usize; QMAX] {
+    let mut o = [0usize; QMAX];
+    for (q, oq) in o.iter_mut().enumerate().take(L::Q) {
+        *oq = (L::opposite(q) + 1) * plane;
+    }
+    o
+}
+
 /// The sweep compiled for AVX-512; `stream` selects non-temporal stores.
 ///
 /// # Safety
 /// As [`sweep_runs`], and the CPU must support AVX-512F.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
-pub unsafe fn sweep_avx512<L: Lattice, T: Real, const W: usize>(
+pub unsafe fn sweep_avx512<L: Lattice, T: Real, const W: usize, const IP: bool>(
     stream: bool,
     runs: &[Run],
     src: Src<T>,
@@ -606,7 +669,7 @@ pub unsafe fn sweep_avx512<L: Lattice, T: Real, const W: usize>(
     k: &Coefficients<T>,
 ) {
     unsafe {
-        sweep_operator::<L, T, W, STREAM_AVX512>(stream, runs, src, dst, plane, offsets, k);
+        sweep_operator::<L, T, W, STREAM_AVX512, IP>(stream, runs, src, dst, plane, offsets, k);
         // order the weakly ordered streaming stores before the tasks join
         std::arch::x86_64::_mm_sfence();
     }
@@ -622,7 +685,7 @@ pub unsafe fn sweep_avx512<L: Lattice, T: Real, const W: usize>(
 /// As [`sweep_runs`], and the CPU must support AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-pub unsafe fn sweep_avx2<L: Lattice, T: Real, const W: usize, const NT: Store>(
+pub unsafe fn sweep_avx2<L: Lattice, T: Real, const W: usize, const NT: Store, const IP: bool>(
     runs: &[Run],
     src: Src<T>,
     dst: Dst<T>,
@@ -632,7 +695,7 @@ pub unsafe fn sweep_avx2<L: Lattice, T: Real, const W: usize, const NT: Store>(
 ) {
     let stream = NT == STREAM_AVX2;
     unsafe {
-        sweep_operator::<L, T, W, NT>(stream, runs, src, dst, plane, offsets, k);
+        sweep_operator::<L, T, W, NT, IP>(stream, runs, src, dst, plane, offsets, k);
         if stream {
             // order the weakly ordered streaming stores before the tasks join
             std::arch::x86_64::_mm_sfence();
@@ -712,6 +775,33 @@ pub const fn chunk_width(isa: Isa, size: usize) -> usize {
 pub unsafe fn sweep<L: Lattice, T: Real>(
     isa: Isa,
     stream: bool,
+    in_place: bool,
+    runs: &[Run],
+    src: Src<T>,
+    dst: Dst<T>,
+    plane: usize,
+    offsets: &[usize; QMAX],
+    k: &Coefficients<T>,
+) {
+    debug_assert!(
+        !(stream && in_place),
+        "streaming stores are for two lattices"
+    );
+    unsafe {
+        if in_place {
+            sweep_isa::<L, T, true>(isa, false, runs, src, dst, plane, offsets, k)
+        } else {
+            sweep_isa::<L, T, false>(isa, stream, runs, src, dst, plane, offsets, k)
+        }
+    }
+}
+
+/// [`sweep`] for one pattern; streaming stores only between two lattices.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn sweep_isa<L: Lattice, T: Real, const IP: bool>(
+    isa: Isa,
+    stream: bool,
     runs: &[Run],
     src: Src<T>,
     dst: Dst<T>,
@@ -723,33 +813,33 @@ pub unsafe fn sweep<L: Lattice, T: Real>(
     unsafe {
         match (isa, single) {
             #[cfg(target_arch = "x86_64")]
-            (Isa::Avx512, false) => sweep_avx512::<L, T, { chunk_width(Isa::Avx512, 8) }>(
+            (Isa::Avx512, false) => sweep_avx512::<L, T, { chunk_width(Isa::Avx512, 8) }, IP>(
                 stream, runs, src, dst, plane, offsets, k,
             ),
             #[cfg(target_arch = "x86_64")]
-            (Isa::Avx512, true) => sweep_avx512::<L, T, { chunk_width(Isa::Avx512, 4) }>(
+            (Isa::Avx512, true) => sweep_avx512::<L, T, { chunk_width(Isa::Avx512, 4) }, IP>(
                 stream, runs, src, dst, plane, offsets, k,
             ),
             #[cfg(target_arch = "x86_64")]
             (Isa::Avx2, false) if stream => {
-                sweep_avx2::<L, T, 8, STREAM_AVX2>(runs, src, dst, plane, offsets, k)
+                sweep_avx2::<L, T, 8, STREAM_AVX2, false>(runs, src, dst, plane, offsets, k)
             }
             #[cfg(target_arch = "x86_64")]
             (Isa::Avx2, true) if stream => {
-                sweep_avx2::<L, T, 16, STREAM_AVX2>(runs, src, dst, plane, offsets, k)
+                sweep_avx2::<L, T, 16, STREAM_AVX2, false>(runs, src, dst, plane, offsets, k)
             }
             #[cfg(target_arch = "x86_64")]
-            (Isa::Avx2, false) => sweep_avx2::<L, T, { chunk_width(Isa::Avx2, 8) }, PLAIN>(
+            (Isa::Avx2, false) => sweep_avx2::<L, T, { chunk_width(Isa::Avx2, 8) }, PLAIN, IP>(
                 runs, src, dst, plane, offsets, k,
             ),
             #[cfg(target_arch = "x86_64")]
-            (Isa::Avx2, true) => sweep_avx2::<L, T, { chunk_width(Isa::Avx2, 4) }, PLAIN>(
+            (Isa::Avx2, true) => sweep_avx2::<L, T, { chunk_width(Isa::Avx2, 4) }, PLAIN, IP>(
                 runs, src, dst, plane, offsets, k,
             ),
-            (_, false) => sweep_operator::<L, T, { chunk_width(Isa::Baseline, 8) }, PLAIN>(
+            (_, false) => sweep_operator::<L, T, { chunk_width(Isa::Baseline, 8) }, PLAIN, IP>(
                 false, runs, src, dst, plane, offsets, k,
             ),
-            (_, true) => sweep_operator::<L, T, { chunk_width(Isa::Baseline, 4) }, PLAIN>(
+            (_, true) => sweep_operator::<L, T, { chunk_width(Isa::Baseline, 4) }, PLAIN, IP>(
                 false, runs, src, dst, plane, offsets, k,
             ),
         }
@@ -794,6 +884,7 @@ mod tests {
         unsafe {
             sweep::<L, T>(
                 isa,
+                false,
                 false,
                 &runs,
                 s,

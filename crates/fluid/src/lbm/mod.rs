@@ -35,7 +35,7 @@ pub mod units;
 
 use buffer::AlignedBuf;
 use granflow_core::{Error, Result};
-use kernel::{Coefficients, Dst, Isa, Run, pull_offsets};
+use kernel::{Coefficients, Dst, Isa, Run, local_offsets, pull_offsets};
 use lattice::{D2Q9, D3Q19, D3Q27, Lattice, Real};
 use rayon::prelude::*;
 
@@ -122,7 +122,8 @@ pub struct Lbm<L: Lattice, T: Real> {
     /// padded coordinate of the first interior cell per axis
     pub(crate) first: [usize; 3],
     pub(crate) strides: [usize; 3],
-    /// values per population, rounded up to a multiple of 64 values
+    /// values per population: the padded cells rounded up to whole cache lines and skewed
+    /// off the 4 KiB aliasing ([`skewed_plane`])
     pub(crate) plane: usize,
     /// post-collision populations `f[q * plane + cell]`
     pub(crate) f: AlignedBuf<T>,
@@ -140,7 +141,16 @@ pub struct Lbm<L: Lattice, T: Real> {
     slab_first: Vec<usize>,
     interior_fluid_cells: usize,
     pub(crate) links: boundary::Links<T>,
-    offsets: [usize; 27],
+    /// where a cell reads its populations: pulled (the two-lattice step and the streamed
+    /// in-place step), or locally swapped (the local in-place step), see [`kernel`]
+    pull: [usize; 27],
+    local: [usize; 27],
+    /// whether steps go in place (the AA pattern) where the boundaries allow it
+    /// ([`Lbm::in_place_possible`])
+    in_place: bool,
+    /// state S of the AA pattern: the last step was in place and streamed, so that
+    /// f*_q(x) = P_qbar(x + c_q) ([`kernel`]); else state C, f*_q(x) = P_q(x)
+    swapped: bool,
     isa: Isa,
     /// non-temporal stores: on for lattices too large for the caches, where the timing
     /// trial of the first sweeps confirms them ([`StoreTrial`])
@@ -201,7 +211,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         }
         let strides = [1, padded[0], padded[0] * padded[1]];
         let cells = padded[0] * padded[1] * padded[2];
-        let plane = cells.div_ceil(64) * 64;
+        let plane = skewed_plane(cells, std::mem::size_of::<T>());
         let total = plane
             .checked_mul(L::Q)
             .filter(|&t| t < isize::MAX as usize / 16);
@@ -215,14 +225,17 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         let n_int = settings.cells.iter().product();
         let streamed = stream_by_default(2 * total * std::mem::size_of::<T>());
         let mut lbm = Lbm {
-            offsets: pull_offsets::<L>(plane, strides),
+            pull: pull_offsets::<L>(plane, strides),
+            local: local_offsets::<L>(plane),
+            in_place: pattern_override().unwrap_or(true),
+            swapped: false,
             settings,
             padded,
             first,
             strides,
             plane,
             f: AlignedBuf::zeroed(total),
-            scratch: AlignedBuf::zeroed(total),
+            scratch: AlignedBuf::zeroed_skewed(total, SCRATCH_SKEW / std::mem::size_of::<T>()),
             tag: vec![FLUID; cells],
             obstacle: vec![false; n_int],
             runs: Vec::new(),
@@ -279,6 +292,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
     /// Marks interior cells as solid obstacles (resting, halfway bounce-back) where
     /// `solid([i, j, k])` holds, and rebuilds the runs and boundary links.
     pub fn set_obstacles(&mut self, solid: &dyn Fn([usize; 3]) -> bool) {
+        self.canonical();
         let coords: Vec<[usize; 3]> = self.interior_coords().collect();
         for (o, c) in self.obstacle.iter_mut().zip(coords) {
             *o = solid(c);
@@ -448,6 +462,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
     /// Sets every fluid cell to the equilibrium of `init([i, j, k]) = (density, velocity)`
     /// (lattice units), shifted by F / (2 rho) so that the velocity read back is `velocity`.
     pub fn set_equilibrium(&mut self, init: &dyn Fn([usize; 3]) -> (f64, [f64; 3])) {
+        self.canonical();
         let force = self.settings.force;
         for c in self.interior_coords().collect::<Vec<_>>() {
             let (rho, u) = init(c);
@@ -459,13 +474,20 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         }
     }
 
-    /// One time step: boundary links, then the fused stream-collide sweep. Obstacle links
+    /// One time step: boundary links, then the fused stream-collide sweep, in place (the AA
+    /// pattern, [`Lbm::step_in_place`]) where the boundaries allow it, else between two
+    /// lattices; the populations are the same either way, bit for bit. Obstacle links
     /// in slab order (as built from a mask) are applied slab by slab inside the sweep, in
     /// the slab's own task right before its cells are updated: their populations then lie
     /// around the cells the sweep reads there anyway, where a separate pass over all links
     /// before the sweep found most of them in memory (particle arrays: about one link per
     /// fluid cell). The same arithmetic either way, the same bits.
     pub fn step(&mut self) {
+        if self.in_place && self.in_place_possible() {
+            self.step_in_place();
+            return;
+        }
+        self.canonical();
         if self.links.obstacle_slabs.is_empty() {
             boundary::fill(self);
             self.sweep();
@@ -490,6 +512,125 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         let done = this.sweep_slabs(dst, links);
         debug_assert!(done.is_ok());
         self.finish_sweep();
+    }
+
+    /// One in-place step of the AA pattern ([`kernel`]). From state C: the boundary
+    /// fill as for the two-lattice pull, the streamed in-place sweep, and then
+    /// [`boundary::unfill`], which moves what the sweep wrote into the ghost layer and the
+    /// solid cells to the fluid slots that the next step reads (state S). From state S: the
+    /// local in-place sweep, back to state C. Each cell reads the same values and does the
+    /// same arithmetic as in the two-lattice step, so the populations are the same bits.
+    fn step_in_place(&mut self) {
+        if self.swapped {
+            let local = self.local;
+            self.sweep_in_place(&local);
+            self.swapped = false;
+        } else {
+            boundary::fill(self);
+            let pull = self.pull;
+            self.sweep_in_place(&pull);
+            boundary::unfill(self);
+            self.swapped = true;
+        }
+        self.steps += 1;
+    }
+
+    /// Whether the boundaries allow in-place steps: every link a halfway bounce-back (the
+    /// value it writes comes from one population, which the unfill can move back), no
+    /// pressure face (its extrapolation reads the moments of the state before the sweep).
+    pub fn in_place_possible(&self) -> bool {
+        self.links.anti.is_empty() && self.links.bounce.iter().all(|b| b.second == b.source)
+    }
+
+    /// In-place (AA pattern) steps where the boundaries allow them (`true`, the default
+    /// unless `GRANFLOW_LBM_PATTERN=two-lattice`), or two lattices always; the populations
+    /// are the same either way.
+    pub fn set_in_place(&mut self, on: bool) {
+        self.canonical();
+        self.in_place = on;
+    }
+
+    /// "aa" or "two-lattice": the pattern of the next step.
+    pub fn pattern(&self) -> &'static str {
+        if self.in_place && self.in_place_possible() {
+            "aa"
+        } else {
+            "two-lattice"
+        }
+    }
+
+    /// One in-place sweep over the fluid cells (the widened runs: obstacle cells they cover
+    /// read and write only their own slots, which no fluid cell reads that a link does not
+    /// write first).
+    fn sweep_in_place(&mut self, offsets: &[usize; 27]) {
+        let f = self.f.as_mut_ptr();
+        let src = kernel::Src::new(f as *const T, self.f.len());
+        self.sweep_with(false, true, src, Dst(f), offsets);
+    }
+
+    /// The sweep of the fluid cells from `src` (read at `offsets`) to `dst` (`src` itself
+    /// `in_place`), in parallel above 2^15 cells.
+    fn sweep_with(
+        &self,
+        stream: bool,
+        in_place: bool,
+        src: kernel::Src<T>,
+        dst: Dst<T>,
+        offsets: &[usize; 27],
+    ) {
+        let k = self.coefficients();
+        let (plane, isa) = (self.plane, self.isa);
+        let sweep = |runs: &[Run]| {
+            // SAFETY: the runs are disjoint sets of interior cells, each updated by one
+            // task; the slots that cells read and write are disjoint between cells (in
+            // place too, see kernel); interior cells reach only inside the padded lattice.
+            unsafe {
+                kernel::sweep::<L, T>(isa, stream, in_place, runs, src, dst, plane, offsets, &k)
+            }
+        };
+        // small lattices are not worth the threads' start-up
+        if self.interior_fluid_cells < 1 << 15 {
+            sweep(&self.sweep_runs);
+        } else {
+            let per_task = (self.sweep_runs.len() / (8 * rayon::current_num_threads())).max(1);
+            self.sweep_runs.par_chunks(per_task).for_each(sweep);
+        }
+    }
+
+    /// Back to state C (f*_q(x) = P_q(x)) after a streamed in-place step, for the methods
+    /// that change populations or links and for a two-lattice step: the fluid cells'
+    /// post-collision populations gathered into the second lattice, which then becomes the
+    /// first (ghost and solid populations are refilled before the next step reads them).
+    pub(crate) fn canonical(&mut self) {
+        if !self.swapped {
+            return;
+        }
+        let (plane, pull) = (self.plane, self.pull);
+        let src = &self.f;
+        let dst = Dst(self.scratch.as_mut_ptr());
+        self.runs.par_iter().for_each(|r| {
+            let dst = &dst;
+            for q in 0..L::Q {
+                for c in r.start..r.start + r.len {
+                    // SAFETY: the runs are disjoint sets of cells, each written by one task
+                    let at = c + pull[L::opposite(q)] - plane;
+                    unsafe { *dst.0.add(q * plane + c) = src[at] };
+                }
+            }
+        });
+        std::mem::swap(&mut self.f, &mut self.scratch);
+        self.swapped = false;
+    }
+
+    /// The post-collision population f*_q of padded fluid cell `cell` in either state.
+    #[inline(always)]
+    pub(crate) fn post(&self, q: usize, cell: usize) -> T {
+        if self.swapped {
+            // state S: f*_q(x) went to P_qbar(x + c_q), the slot x pulled its f_qbar from
+            self.f[cell + self.pull[L::opposite(q)] - self.plane]
+        } else {
+            self.f[q * self.plane + cell]
+        }
     }
 
     /// Indexes the obstacle links by slab for [`Lbm::step`] (none when they are not in
@@ -553,25 +694,12 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
     fn sweep(&mut self) {
         let trial = self.store_trial.map(|t| t.sweeps);
         let started = std::time::Instant::now();
-        let k = self.coefficients();
         let dst = Dst(self.scratch.as_mut_ptr());
         let src = kernel::Src::new(self.f.as_ptr(), self.f.len());
-        let (plane, offsets, isa) = (self.plane, &self.offsets, self.isa);
-        let per_task = (self.sweep_runs.len() / (8 * rayon::current_num_threads())).max(1);
         // in the trial: a first sweep with plain stores (untimed: it faults in the second
         // lattice's pages), then streaming and plain stores in turn
         let stream = trial.map_or(self.stream_stores, |n| n % 2 == 1);
-        let sweep = |runs: &[Run]| {
-            // SAFETY: the runs are disjoint sets of interior cells, each written by one task;
-            // interior cells pull only from inside the padded lattice.
-            unsafe { kernel::sweep::<L, T>(isa, stream, runs, src, dst, plane, offsets, &k) }
-        };
-        // small lattices are not worth the threads' start-up
-        if self.interior_fluid_cells < 1 << 15 {
-            sweep(&self.sweep_runs);
-        } else {
-            self.sweep_runs.par_chunks(per_task).for_each(sweep);
-        }
+        self.sweep_with(stream, false, src, dst, &self.pull);
         if let Some(t) = &mut self.store_trial {
             if t.sweeps > 0 {
                 let s = &mut t.seconds[stream as usize];
@@ -609,7 +737,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
     {
         let k = self.coefficients();
         let src = kernel::Src::new(self.f.as_ptr(), self.f.len());
-        let (plane, offsets, isa) = (self.plane, &self.offsets, self.isa);
+        let (plane, offsets, isa) = (self.plane, &self.pull, self.isa);
         let stream = self.stream_stores;
         let (runs, first) = (&self.sweep_runs, &self.slab_first);
         let slabs = first.len() - 1;
@@ -620,7 +748,9 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
                 let runs = &runs[first[z]..first[z + 1]];
                 // SAFETY: the runs are disjoint sets of interior cells, each written by one
                 // task; interior cells pull only from inside the padded lattice.
-                unsafe { kernel::sweep::<L, T>(isa, stream, runs, src, dst, plane, offsets, &k) }
+                unsafe {
+                    kernel::sweep::<L, T>(isa, stream, false, runs, src, dst, plane, offsets, &k)
+                }
             }
             Ok(out)
         };
@@ -667,8 +797,14 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         for &l in &self.links.obstacle {
             let b = &self.links.bounce[l];
             let (q, cell) = (b.source / self.plane, b.source % self.plane);
-            let f = self.f[b.source];
-            let back = b.w1 * f + b.w2 * self.f[b.second] + b.add;
+            let f = self.post(q, cell);
+            // in state S every link is halfway (its second population is its source)
+            let second = if b.second == b.source {
+                f
+            } else {
+                self.f[b.second]
+            };
+            let back = b.w1 * f + b.w2 * second + b.add;
             sink(self.interior_of(cell), q, (f + back).f64());
         }
     }
@@ -681,6 +817,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
     ///   q >= 1/2: f_qbar(x, t + 1) = f*_q(x) / (2q) + (2q - 1) / (2q) f*_qbar(x)
     /// (the first falls back to halfway bounce-back where x - c_q is not fluid).
     pub fn set_obstacle_wall_distance(&mut self, distance: &dyn Fn([usize; 3], usize) -> f64) {
+        self.canonical();
         let mut links = std::mem::take(&mut self.links);
         for &l in &links.obstacle {
             let b = &mut links.bounce[l];
@@ -756,6 +893,8 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
     /// `velocity(x, q)` for the link from fluid cell `x` along c_q into the obstacle (the
     /// velocity where the link meets the surface). Moving bounce-back (Ladd 1994).
     pub fn set_obstacle_velocity(&mut self, velocity: &dyn Fn([usize; 3], usize) -> [f64; 3]) {
+        // in state S the coming step has its links' values already
+        self.canonical();
         let mut links = std::mem::take(&mut self.links);
         for &l in &links.obstacle {
             let b = &mut links.bounce[l];
@@ -773,7 +912,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         let mut rho = 0.0;
         let mut j = [0.0; 3];
         for q in 0..L::Q {
-            let v = self.f[q * self.plane + cell].f64();
+            let v = self.post(q, cell).f64();
             rho += v;
             for (a, ja) in j.iter_mut().enumerate() {
                 *ja += L::C[q][a] as f64 * v;
@@ -826,7 +965,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
                 let (mut m, mut j) = (0.0, [0.0; 3]);
                 for c in r.start..r.start + r.len {
                     for q in 0..L::Q {
-                        let v = self.f[q * self.plane + c].f64();
+                        let v = self.post(q, c).f64();
                         m += v;
                         for (a, ja) in j.iter_mut().enumerate() {
                             *ja += L::C[q][a] as f64 * v;
@@ -854,6 +993,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
     /// which adds rho du to the momentum and changes neither the density nor (the odd
     /// moments of the weights vanish) the momentum flux.
     pub fn add_uniform_velocity(&mut self, du: [f64; 3]) {
+        self.canonical();
         let plane = self.plane;
         let shift: Vec<f64> = (0..L::Q)
             .map(|q| 3.0 * L::W[q] * (0..3).map(|a| L::C[q][a] as f64 * du[a]).sum::<f64>())
@@ -884,6 +1024,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
     /// curved link, a net loss of order u^2 per link and step in a steady flow; Bao, Yuan &
     /// Schaefer 2008, J. Comput. Phys. 227:8472).
     pub fn scale_populations(&mut self, factor: f64) {
+        self.canonical();
         let plane = self.plane;
         let factor = T::of(factor);
         let f = Dst(self.f.as_mut_ptr());
@@ -999,6 +1140,30 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
     }
 }
 
+/// The values per population plane for `cells` padded cells of `size` bytes: whole cache
+/// lines, and a plane stride of an odd number of lines modulo 4 KiB (11 lines, 704 bytes),
+/// so that the same cell of two planes never sits at addresses equal modulo 4 KiB. Loads
+/// that follow a store at such an address wait for it (4K aliasing: the core compares
+/// the low 12 address bits first): with planes of a multiple of 2048 bytes (200^3 f64
+/// lattices) the in-place step that reads and writes every plane at one cell took 1.3x as
+/// long as the one that shifts them (1.50 against 1.13 s for 5 steps, 200^3 f64, one thread),
+/// and skewed planes made them equal (docs/performance.md).
+fn skewed_plane(cells: usize, size: usize) -> usize {
+    let line = 64 / size;
+    let plane = cells.div_ceil(line) * line;
+    let skew = (PLANE_SKEW_LINES * 64 + 4096 - (plane * size) % 4096) % 4096;
+    plane + skew / size
+}
+
+/// The plane stride modulo 4 KiB in cache lines (odd: see [`skewed_plane`]).
+const PLANE_SKEW_LINES: usize = 11;
+
+/// Bytes by which the second lattice starts later modulo 4 KiB than the first, half a page:
+/// with [`skewed_plane`]'s odd stride, plane q of one lattice and plane q' of the other sit
+/// at equal addresses modulo 4 KiB only for (q - q') = 32 (mod 64), which no velocity set
+/// here reaches (Q <= 27).
+const SCRATCH_SKEW: usize = 2048;
+
 /// Whether two lattices of `bytes` in all are worth non-temporal stores: beyond
 /// [`STREAM_CACHES`] times the largest cache of the CPU (Linux sysfs), at most 256 MB (the
 /// limit where the cache size is unknown, or is a virtual machine's report of a host's
@@ -1013,6 +1178,15 @@ fn stream_by_default(bytes: usize) -> bool {
                     largest_cache_bytes().map_or(256 << 20, |c| (STREAM_CACHES * c).min(256 << 20))
                 })
         }
+    }
+}
+
+/// `GRANFLOW_LBM_PATTERN=aa|two-lattice`: in-place steps where possible, or two lattices.
+fn pattern_override() -> Option<bool> {
+    match std::env::var("GRANFLOW_LBM_PATTERN").as_deref() {
+        Ok("aa") => Some(true),
+        Ok("two-lattice") => Some(false),
+        _ => None,
     }
 }
 
@@ -1144,6 +1318,8 @@ pub trait LatticeFluid: Send + Sync {
     fn precision(&self) -> &'static str;
     /// the instruction set of the kernel
     fn isa(&self) -> &'static str;
+    /// "aa" (in place) or "two-lattice": the streaming pattern of the next step
+    fn pattern(&self) -> &'static str;
     fn step(&mut self);
     fn steps(&self) -> u64;
     fn set_steps(&mut self, steps: u64);
@@ -1170,6 +1346,9 @@ impl<L: Lattice, T: Real> LatticeFluid for Lbm<L, T> {
     }
     fn isa(&self) -> &'static str {
         self.isa.name()
+    }
+    fn pattern(&self) -> &'static str {
+        Lbm::pattern(self)
     }
     fn step(&mut self) {
         Lbm::step(self)
@@ -1198,8 +1377,19 @@ impl<L: Lattice, T: Real> LatticeFluid for Lbm<L, T> {
     fn first_unphysical(&self, mach_limit: f64) -> Option<([usize; 3], f64, f64)> {
         Lbm::first_unphysical(self, mach_limit)
     }
+    /// in state C (post-collision populations in place) whatever the pattern
     fn populations(&self) -> Vec<f64> {
-        self.f.iter().map(|v| v.f64()).collect()
+        let mut f: Vec<f64> = self.f.iter().map(|v| v.f64()).collect();
+        if self.swapped {
+            for r in &self.runs {
+                for c in r.start..r.start + r.len {
+                    for q in 0..L::Q {
+                        f[q * self.plane + c] = self.post(q, c).f64();
+                    }
+                }
+            }
+        }
+        f
     }
     fn restore(&mut self, f: &[f64]) -> Result<()> {
         if f.len() != self.f.len() {
@@ -1216,6 +1406,7 @@ impl<L: Lattice, T: Real> LatticeFluid for Lbm<L, T> {
         for (d, s) in self.f.iter_mut().zip(f) {
             *d = T::of(*s);
         }
+        self.swapped = false;
         Ok(())
     }
 }
@@ -1269,6 +1460,8 @@ mod tests {
         };
         let run = |trial: bool| {
             let mut lbm = Lbm::<D3Q19, f64>::new(settings.clone()).unwrap();
+            // the trial times the two-lattice sweep's stores
+            lbm.set_in_place(false);
             lbm.set_stream_stores(trial);
             if trial {
                 lbm.store_trial = Some(StoreTrial::default());

@@ -210,6 +210,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
     /// caller (which must set them before the next step: a link into a cell uncovered here
     /// would write into the fluid).
     pub fn move_obstacle_cells(&mut self, changes: &[CellChange]) -> Result<Vec<(f64, [f64; 3])>> {
+        self.canonical();
         let n = self.settings.cells;
         let inside = |c: &[usize; 3]| (0..3).all(|a| c[a] < n[a]);
         let mut exchanged = Vec::with_capacity(changes.len());
@@ -325,6 +326,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
 
     /// Replaces the obstacle links by `links` (the face links stay).
     pub fn set_obstacle_links(&mut self, links: &[ObstacleLink]) -> Result<()> {
+        self.canonical();
         // built in parallel straight into place, in the given order
         let mut all = std::mem::take(&mut self.links);
         let first = all.obstacle.first().copied().unwrap_or(all.bounce.len());
@@ -466,6 +468,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
     /// An invalid link (not from a fluid cell into an obstacle cell, or out of slab order)
     /// stops the step with an error that names it; the lattices are then not swapped.
     pub fn step_with_moving_links<M: MovingLinks>(&mut self, links: &M) -> Result<Vec<M::Sum>> {
+        self.canonical();
         let t0 = std::time::Instant::now();
         boundary::fill(self);
         let groups = links.groups();
