@@ -5,7 +5,8 @@
 //! with the velocity sets D2Q9, D3Q19 and D3Q27 ([`lattice`]), BGK (Bhatnagar, Gross & Krook
 //! 1954; Qian et al. 1992), two-relaxation-time (Ginzburg et al. 2008) or regularised (Latt
 //! & Chopard 2006) collision with Guo forcing, in a fused pull stream-collide kernel
-//! ([`kernel`]). The kinematic viscosity is nu = c_s^2 (tau - 1/2) with c_s^2 = 1/3; TRT
+//! ([`kernel`]), in place by the AA pattern (Bailey et al. 2009) where the boundaries allow,
+//! else between two lattices, with the same bits. The kinematic viscosity is nu = c_s^2 (tau - 1/2) with c_s^2 = 1/3; TRT
 //! sets tau- from the "magic" parameter Lambda = (tau+ - 1/2)(tau- - 1/2): 3/16 puts the
 //! bounce-back wall exactly halfway for Poiseuille flow, 1/4 gives the widest linear
 //! stability (Ginzburg 2008; Krueger et al. 2017, "The Lattice Boltzmann Method", sections
