@@ -235,26 +235,10 @@ pub(crate) fn fill_with<L: Lattice, T: Real>(lbm: &mut Lbm<L, T>, obstacles: boo
             .unwrap_or(links.bounce.len())
     };
     let bounce = &links.bounce[..end];
-    if bounce.len() < 1 << 14 {
-        let f = lbm.f.as_mut_ptr();
-        for b in bounce {
-            // SAFETY: the links' indices lie inside the population buffer; one thread
-            unsafe { b.apply(f) };
-        }
-    } else {
-        // many links (particles): in parallel. Targets lie in solid or boundary cells, each
-        // written by one link; sources and seconds in fluid or periodic ghost cells, which
-        // no link writes, so the order does not matter.
-        use rayon::prelude::*;
-        let f = super::kernel::Dst(lbm.f.as_mut_ptr());
-        bounce.par_chunks(4096).for_each(|chunk| {
-            let f = &f;
-            for b in chunk {
-                // SAFETY: see above; all indices lie inside the population buffer
-                unsafe { b.apply(f.0) };
-            }
-        });
-    }
+    // SAFETY: the links' indices lie inside the population buffer. Targets lie in solid or
+    // boundary cells, each written by one link; sources and seconds in fluid or periodic
+    // ghost cells, which no link writes, so the order does not matter.
+    each_link(bounce, &mut lbm.f, |b, f| unsafe { b.apply(f) });
     for a in &links.anti {
         if let Some(n1) = a.normal {
             // non-equilibrium extrapolation to the ghost cell (see the module comment)
@@ -290,7 +274,7 @@ pub(crate) fn fill_with<L: Lattice, T: Real>(lbm: &mut Lbm<L, T>, obstacles: boo
 pub(crate) fn unfill<L: Lattice, T: Real>(lbm: &mut Lbm<L, T>) {
     periodic_copy_with(lbm, true);
     let links = std::mem::take(&mut lbm.links);
-    let back = |b: &Bounce<T>, f: *mut T| {
+    each_link(&links.bounce, &mut lbm.f, |b, f| {
         debug_assert!(b.second == b.source);
         // SAFETY: the links' indices lie inside the population buffer; each source (a fluid
         // slot) is written by its link alone, and no link writes a target
@@ -298,23 +282,32 @@ pub(crate) fn unfill<L: Lattice, T: Real>(lbm: &mut Lbm<L, T>) {
             let v = *f.add(b.target);
             *f.add(b.source) = b.w1 * v + b.w2 * v + b.add;
         }
-    };
-    if links.bounce.len() < 1 << 14 {
-        let f = lbm.f.as_mut_ptr();
-        for b in &links.bounce {
-            back(b, f);
+    });
+    lbm.links = links;
+}
+
+/// Runs `apply(link, populations)` for every link of `bounce`, in parallel from 2^14 links
+/// on (particles); `apply` must write slots that no other link reads or writes.
+fn each_link<T: Real>(
+    bounce: &[Bounce<T>],
+    f: &mut [T],
+    apply: impl Fn(&Bounce<T>, *mut T) + Sync,
+) {
+    if bounce.len() < 1 << 14 {
+        let f = f.as_mut_ptr();
+        for b in bounce {
+            apply(b, f);
         }
     } else {
         use rayon::prelude::*;
-        let f = super::kernel::Dst(lbm.f.as_mut_ptr());
-        links.bounce.par_chunks(4096).for_each(|chunk| {
+        let f = super::kernel::Dst(f.as_mut_ptr());
+        bounce.par_chunks(4096).for_each(|chunk| {
             let f = &f;
             for b in chunk {
-                back(b, f.0);
+                apply(b, f.0);
             }
         });
     }
-    lbm.links = links;
 }
 
 /// The periodic ghost layers: every population moving inward across a periodic side gets

@@ -27,11 +27,11 @@
 //! The x-loop is split into chunks of `W` cells held in local arrays, so that every
 //! arithmetic line is a loop over lanes that the compiler turns into vector instructions;
 //! no modulo or neighbour test stays in the loop (the ghost layers and the boundary links of
-//! [`super::boundary`] are filled before the sweep). A run's last chunk overlaps the one
-//! before it where the run is not a whole number of chunks, and runs shorter than a chunk go
-//! cell by cell; every lane computes exactly the same operations in the same order, so
-//! results do not depend on the vector width or the thread count.
-
+//! [`super::boundary`] are filled before the sweep). Between two lattices a run's last
+//! chunk overlaps the one before it where the run is not a whole number of chunks; in place
+//! that rest goes cell by cell, as do runs shorter than a chunk; every lane computes exactly
+//! the same operations in the same order, so results do not depend on the vector width or
+//! the thread count.
 //!
 //! The same chunk serves the two patterns of memory access (`IP`). With P_q(x) the value
 //! at `q * plane + x`, the lattice between steps holds the post-collision populations in
@@ -146,21 +146,18 @@ pub unsafe fn sweep_runs<
     offsets: &[usize; QMAX],
     k: &Coefficients<T>,
 ) {
+    // the cells `cells` of a run one by one
+    let singles = |cells: std::ops::Range<usize>| {
+        for cell in cells {
+            // SAFETY: cells of the runs (caller's contract)
+            unsafe {
+                chunk::<L, T, 1, NT, REG, FORCE, IP>(false, src, dst, plane, offsets, cell, k)
+            };
+        }
+    };
     for run in runs {
         if run.len < W {
-            for x in 0..run.len {
-                unsafe {
-                    chunk::<L, T, 1, NT, REG, FORCE, IP>(
-                        false,
-                        src,
-                        dst,
-                        plane,
-                        offsets,
-                        run.start + x,
-                        k,
-                    )
-                };
-            }
+            singles(run.start..run.start + run.len);
             continue;
         }
         // Chunks run from the run's first cell, and between two lattices a run whose length
@@ -193,19 +190,7 @@ pub unsafe fn sweep_runs<
             x += W;
         }
         if IP {
-            for x in x..run.len {
-                unsafe {
-                    chunk::<L, T, 1, NT, REG, FORCE, IP>(
-                        false,
-                        src,
-                        dst,
-                        plane,
-                        offsets,
-                        run.start + x,
-                        k,
-                    )
-                };
-            }
+            singles(run.start + x..run.start + run.len);
         } else if x < run.len {
             let last = run.start + run.len - W;
             unsafe {

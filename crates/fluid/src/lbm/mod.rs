@@ -6,11 +6,11 @@
 //! 1954; Qian et al. 1992), two-relaxation-time (Ginzburg et al. 2008) or regularised (Latt
 //! & Chopard 2006) collision with Guo forcing, in a fused pull stream-collide kernel
 //! ([`kernel`]), in place by the AA pattern (Bailey et al. 2009) where the boundaries allow,
-//! else between two lattices, with the same bits. The kinematic viscosity is nu = c_s^2 (tau - 1/2) with c_s^2 = 1/3; TRT
-//! sets tau- from the "magic" parameter Lambda = (tau+ - 1/2)(tau- - 1/2): 3/16 puts the
-//! bounce-back wall exactly halfway for Poiseuille flow, 1/4 gives the widest linear
-//! stability (Ginzburg 2008; Krueger et al. 2017, "The Lattice Boltzmann Method", sections
-//! 10.6-10.7). The regularised operator relaxes every kinetic mode fully each step, which
+//! else between two lattices, with the same bits. The kinematic viscosity is
+//! nu = c_s^2 (tau - 1/2) with c_s^2 = 1/3; TRT sets tau- from the "magic" parameter
+//! Lambda = (tau+ - 1/2)(tau- - 1/2): 3/16 puts the bounce-back wall exactly halfway for
+//! Poiseuille flow, 1/4 gives the widest linear stability (Ginzburg 2008; Krueger et al.
+//! 2017, "The Lattice Boltzmann Method", sections 10.6-10.7). The regularised operator relaxes every kinetic mode fully each step, which
 //! keeps under-resolved flows at tau near 1/2 stable where TRT grows a local mode; its odd
 //! moments then act as TRT with tau- = 1, Lambda = (tau - 1/2) / 2, so near tau = 1/2 the
 //! bounce-back wall no longer sits where TRT's 3/16 puts it (docs/validation.md, drag-random).
@@ -126,7 +126,8 @@ pub struct Lbm<L: Lattice, T: Real> {
     /// values per population: the padded cells rounded up to whole cache lines and skewed
     /// off the 4 KiB aliasing ([`skewed_plane`])
     pub(crate) plane: usize,
-    /// post-collision populations `f[q * plane + cell]`
+    /// the populations: post-collision `f[q * plane + cell]` in state C, streamed and
+    /// swapped in state S ([`Lbm::post`] reads either)
     pub(crate) f: AlignedBuf<T>,
     scratch: AlignedBuf<T>,
     pub(crate) tag: Vec<u8>,
@@ -484,7 +485,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
     /// before the sweep found most of them in memory (particle arrays: about one link per
     /// fluid cell). The same arithmetic either way, the same bits.
     pub fn step(&mut self) {
-        if self.in_place && self.in_place_possible() {
+        if self.goes_in_place() {
             self.step_in_place();
             return;
         }
@@ -551,9 +552,14 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         self.in_place = on;
     }
 
+    /// Whether the next step goes in place: asked for and possible.
+    fn goes_in_place(&self) -> bool {
+        self.in_place && self.in_place_possible()
+    }
+
     /// "aa" or "two-lattice": the pattern of the next step.
     pub fn pattern(&self) -> &'static str {
-        if self.in_place && self.in_place_possible() {
+        if self.goes_in_place() {
             "aa"
         } else {
             "two-lattice"
@@ -1147,8 +1153,8 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
 /// that follow a store at such an address wait for it (4K aliasing: the core compares
 /// the low 12 address bits first): with planes of a multiple of 2048 bytes (200^3 f64
 /// lattices) the in-place step that reads and writes every plane at one cell took 1.3x as
-/// long as the one that shifts them (1.50 against 1.13 s for 5 steps, 200^3 f64, one thread),
-/// and skewed planes made them equal (docs/performance.md).
+/// long as the one that shifts them (1.50 against 1.17 s for 5 steps, 200^3 f64, one thread),
+/// and skewed planes made them equal (1.13 and 1.14 s; docs/performance.md).
 fn skewed_plane(cells: usize, size: usize) -> usize {
     let line = 64 / size;
     let plane = cells.div_ceil(line) * line;
