@@ -280,7 +280,24 @@ const SLAB_PLANES: usize = 8;
 /// z-slab lie close together. Each marker's key (padded cell index, marker index) is made
 /// once and the keys sorted in parallel: they are unique, so the order is the same for any
 /// number of threads.
+#[cfg(test)]
 fn grid_order(mac: &MacGrid, positions: &[[f64; 3]]) -> Vec<u32> {
+    let mut order = Vec::new();
+    grid_order_into(mac, positions, &mut Vec::new(), &mut order);
+    order
+}
+
+/// [`grid_order`] into `order`, which holds on entry the order of an earlier call for the
+/// same markers (or nothing): the keys are made in that order, so that after a small motion
+/// they are sorted already or nearly, which an adaptive merge sort takes in about one pass.
+/// The keys are unique, so the result does not depend on the order on entry. `keys`: a
+/// buffer kept between calls.
+fn grid_order_into(
+    mac: &MacGrid,
+    positions: &[[f64; 3]],
+    keys: &mut Vec<u64>,
+    order: &mut Vec<u32>,
+) {
     let lay = &mac.lay;
     let cell = |x: [f64; 3]| -> u64 {
         let mut index = 0u64;
@@ -297,14 +314,29 @@ fn grid_order(mac: &MacGrid, positions: &[[f64; 3]]) -> Vec<u32> {
         }
         index
     };
-    let mut keys: Vec<u64> = positions
-        .par_iter()
-        .enumerate()
-        .with_min_len(1024)
-        .map(|(m, &x)| cell(x) << 32 | m as u64)
-        .collect();
-    keys.par_sort_unstable();
-    keys.into_iter().map(|k| k as u32).collect()
+    keys.clear();
+    if order.len() == positions.len() {
+        keys.par_extend(
+            order
+                .par_iter()
+                .with_min_len(1024)
+                .map(|&m| cell(positions[m as usize]) << 32 | m as u64),
+        );
+        if !keys.is_sorted() {
+            keys.par_sort();
+        }
+    } else {
+        keys.par_extend(
+            positions
+                .par_iter()
+                .enumerate()
+                .with_min_len(1024)
+                .map(|(m, &x)| cell(x) << 32 | m as u64),
+        );
+        keys.par_sort_unstable();
+    }
+    order.clear();
+    order.extend(keys.iter().map(|&k| k as u32));
 }
 
 /// The stencils of all markers, in grid order ([`grid_order`]), as 1-D stencils per axis:
@@ -324,6 +356,9 @@ struct MarkerStencils {
     off: Vec<u32>,
     w: Vec<f64>,
     unknown: Vec<u64>,
+    /// per place the z-slabs of [`SLAB_PLANES`] planes that its stencils reach, each once,
+    /// in the order of the z-points (face, then centre); `u32::MAX` fills the rest
+    reach: Vec<[u32; 8]>,
 }
 
 impl MarkerStencils {
@@ -342,51 +377,48 @@ impl MarkerStencils {
             mut off,
             mut w,
             mut unknown,
+            mut reach,
             ..
         } = reuse;
         // every entry is written below
         off.resize(m * per, 0);
         w.resize(m * per, 0.0);
-        unknown.clear();
         unknown.resize(m, 0);
-        off.par_chunks_mut(per)
-            .zip(w.par_chunks_mut(per))
-            .zip(unknown.par_iter_mut())
-            .zip(order.par_iter())
-            .with_min_len(256)
-            .for_each(|(((off, w), unknown), &mk)| {
-                let x = positions[mk as usize];
-                for (b, &xb) in x.iter().enumerate() {
-                    // as MacGrid::stencils computes it, one division for both stencils
-                    let at_grid = (xb - mac.origin[b]) / mac.h[b];
-                    for (v, shift) in [0.0, 0.5].into_iter().enumerate() {
-                        let (first, wv) = K::stencil(at_grid - shift);
-                        let stride = mac.lay.stride[b];
-                        let g = mac.lay.g[b] as isize;
-                        for (q, &wq) in wv.iter().enumerate().take(p) {
-                            let i = first + q as isize;
-                            let at = (b * 2 + v) * p + q;
-                            off[at] = (stride as isize * (mac.read_index(b, i) + g)) as u32;
-                            w[at] = wq;
-                            for a in 0..3 {
-                                if (a == b) == (v == 0) && mac.spread_index(a, b, i).is_some() {
-                                    *unknown |= 1 << ((a * 3 + b) * p + q);
-                                }
-                            }
-                        }
-                    }
+        reach.resize(m, [u32::MAX; 8]);
+        let avx2 = Isa::detect() != Isa::Baseline;
+        off.par_chunks_mut(per * LANES)
+            .zip(w.par_chunks_mut(per * LANES))
+            .zip(unknown.par_chunks_mut(LANES))
+            .zip(reach.par_chunks_mut(LANES))
+            .zip(order.par_chunks(LANES))
+            .with_min_len(32)
+            .for_each(|((((off, w), unknown), reach), order)| {
+                let out = Block {
+                    off,
+                    w,
+                    unknown,
+                    reach,
+                };
+                #[cfg(target_arch = "x86_64")]
+                if avx2 {
+                    // SAFETY: `avx2` is set only where the CPU has AVX2
+                    unsafe { stencil_block_avx2::<K>(mac, positions, order, out) };
+                    return;
                 }
+                stencil_block::<K, false>(mac, positions, order, out);
             });
         MarkerStencils {
             points: p,
-            avx2: Isa::detect() != Isa::Baseline,
+            avx2,
             off,
             w,
             unknown,
+            reach,
         }
     }
 
     /// the z-offsets of the planes of component `a`'s stencil at place `r`
+    #[cfg(test)]
     fn planes(&self, r: usize, a: usize) -> &[u32] {
         let p = self.points;
         let at = r * 6 * p + (4 + usize::from(a != 2)) * p;
@@ -644,6 +676,130 @@ impl MarkerStencils {
     }
 }
 
+/// Markers per block of [`stencil_block`]: the lanes of its vector loops.
+const LANES: usize = 8;
+
+/// A block's entries of [`MarkerStencils`]' arrays.
+struct Block<'a> {
+    off: &'a mut [u32],
+    w: &'a mut [f64],
+    unknown: &'a mut [u64],
+    reach: &'a mut [[u32; 8]],
+}
+
+/// The stencils of the markers `order` (at most [`LANES`]) into their places' entries of
+/// [`MarkerStencils`] (`out`): first the weights of all of them, lane by lane as vector
+/// loops ([`DeltaKernel::stencil_lanes`], one division per axis as [`MacGrid::stencils`]
+/// divides), then the offsets, bits and slabs marker by marker.
+#[inline(always)]
+fn stencil_block<K: DeltaKernel, const ROUND: bool>(
+    mac: &MacGrid,
+    positions: &[[f64; 3]],
+    order: &[u32],
+    out: Block,
+) {
+    let p = K::POINTS;
+    let per = 6 * p;
+    let n = order.len();
+    // per axis and stencil (face, centre) the first index and the weights, by lane
+    let mut first = [[[0.0; LANES]; 2]; 3];
+    let mut weight = [[[[0.0; LANES]; 4]; 2]; 3];
+    for b in 0..3 {
+        let mut at_grid = [0.0; LANES];
+        for (l, g) in at_grid.iter_mut().enumerate().take(n) {
+            *g = positions[order[l] as usize][b];
+        }
+        for g in &mut at_grid {
+            *g = (*g - mac.origin[b]) / mac.h[b];
+        }
+        for (v, shift) in [0.0, 0.5].into_iter().enumerate() {
+            let mut s = at_grid;
+            for sl in &mut s {
+                *sl -= shift;
+            }
+            (first[b][v], weight[b][v]) = K::stencil_lanes::<LANES, ROUND>(&s);
+        }
+    }
+    for l in 0..n {
+        let off = &mut out.off[l * per..(l + 1) * per];
+        let w = &mut out.w[l * per..(l + 1) * per];
+        let mut bits = 0u64;
+        // the padded z-indices of the z-points, face then centre
+        let mut planes = [0isize; 8];
+        let all = (1u64 << p) - 1;
+        for b in 0..3 {
+            let stride = mac.lay.stride[b] as isize;
+            let g = mac.lay.g[b] as isize;
+            let n = mac.lay.n[b] as isize;
+            for v in 0..2 {
+                let start = first[b][v][l] as isize;
+                let at = (b * 2 + v) * p;
+                let mut index = [0isize; 4];
+                if mac.periodic[b] && start >= 0 && start + p as isize <= n {
+                    // inside the periodic axis: no point wraps
+                    for (q, i) in index.iter_mut().enumerate().take(p) {
+                        *i = start + q as isize + g;
+                    }
+                } else {
+                    for (q, i) in index.iter_mut().enumerate().take(p) {
+                        *i = mac.read_index(b, start + q as isize) + g;
+                    }
+                }
+                for q in 0..p {
+                    off[at + q] = (stride * index[q]) as u32;
+                }
+                if b == 2 {
+                    planes[v * p..(v + 1) * p].copy_from_slice(&index[..p]);
+                }
+                for q in 0..p {
+                    w[at + q] = weight[b][v][q][l];
+                }
+                // the points that are unknown faces of the components with this stencil
+                // (face on their own axis, centre on the others): every point on a periodic
+                // axis, else those in the component's range of unknown faces
+                for a in 0..3 {
+                    if (a == b) != (v == 0) {
+                        continue;
+                    }
+                    let points = if mac.periodic[b] {
+                        all
+                    } else {
+                        let r = mac.unknown[a][b];
+                        let lo = (r[0] - start).clamp(0, p as isize);
+                        let hi = (r[1] - start).clamp(0, p as isize);
+                        ((1u64 << hi) - 1) & !((1u64 << lo) - 1)
+                    };
+                    bits |= points << ((a * 3 + b) * p);
+                }
+            }
+        }
+        out.unknown[l] = bits;
+        let mut seen = [u32::MAX; 8];
+        for (q, &z) in planes[..2 * p].iter().enumerate() {
+            let slab = (z as usize / SLAB_PLANES) as u32;
+            if !seen[..q].contains(&slab) {
+                seen[q] = slab;
+            }
+        }
+        out.reach[l] = seen;
+    }
+}
+
+/// [`stencil_block`] compiled for AVX2 (`f64::ceil` one instruction).
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn stencil_block_avx2<K: DeltaKernel>(
+    mac: &MacGrid,
+    positions: &[[f64; 3]],
+    order: &[u32],
+    out: Block,
+) {
+    stencil_block::<K, true>(mac, positions, order, out)
+}
+
 /// line[i] += s[i] wjk for a row of P adjacent faces, two faces per 16-byte vector where
 /// the target has them (the same operations per face: the same bits).
 #[inline(always)]
@@ -760,6 +916,10 @@ struct StencilCache {
     slabs: Vec<Vec<u32>>,
     /// entries of the padded array per slab
     slab_len: usize,
+    /// the grid order (marker of each place) and buffers kept for the next cache
+    order: Vec<u32>,
+    keys: Vec<u64>,
+    positions: Vec<[f64; 3]>,
 }
 
 impl StencilCache {
@@ -776,16 +936,20 @@ impl StencilCache {
         // the buffers of the cache this one replaces (spheres that move get a new cache
         // every step)
         let mut cache = reuse.unwrap_or_default();
-        let positions: Vec<[f64; 3]> = owner
-            .par_iter()
-            .zip(offset)
-            .with_min_len(1024)
-            .map(|(&p, o)| {
-                let c = centres[p as usize];
-                [c[0] + o[0], c[1] + o[1], c[2] + o[2]]
-            })
-            .collect();
-        let order = grid_order(mac, &positions);
+        let mut positions = std::mem::take(&mut cache.positions);
+        positions.clear();
+        positions.par_extend(
+            owner
+                .par_iter()
+                .zip(offset)
+                .with_min_len(1024)
+                .map(|(&p, o)| {
+                    let c = centres[p as usize];
+                    [c[0] + o[0], c[1] + o[1], c[2] + o[2]]
+                }),
+        );
+        let mut order = std::mem::take(&mut cache.order);
+        grid_order_into(mac, &positions, &mut cache.keys, &mut order);
         let old = std::mem::take(&mut cache.stencils);
         cache.stencils = MarkerStencils::new::<K>(mac, &positions, &order, old);
         cache.slab_len = SLAB_PLANES * mac.lay.stride[2];
@@ -795,46 +959,41 @@ impl StencilCache {
         for list in &mut cache.slabs {
             list.clear();
         }
-        // the slabs each place reaches (found in parallel; u32::MAX: none), then the lists
-        let (stencils, slab_len) = (&cache.stencils, cache.slab_len);
-        let reach: Vec<[u32; 8]> = (0..order.len())
-            .into_par_iter()
-            .with_min_len(1024)
-            .map(|r| {
-                let mut seen = [u32::MAX; 8];
-                let planes = stencils.planes(r, 2).iter().chain(stencils.planes(r, 0));
-                let slab_len = slab_len as u32;
-                for (q, &z) in planes.enumerate() {
-                    let s = z / slab_len;
-                    if !seen[..q].contains(&s) {
-                        seen[q] = s;
-                    }
-                }
-                seen
-            })
-            .collect();
-        for (r, slabs) in reach.iter().enumerate() {
+        // the lists of the slabs each place reaches
+        for (r, slabs) in cache.stencils.reach.iter().enumerate() {
             for &s in slabs.iter().filter(|&&s| s != u32::MAX) {
                 cache.slabs[s as usize].push(r as u32);
             }
         }
         cache.volume.clear();
-        cache
-            .volume
-            .extend(order.iter().map(|&m| volume[m as usize]));
+        cache.volume.par_extend(
+            order
+                .par_iter()
+                .with_min_len(4096)
+                .map(|&m| volume[m as usize]),
+        );
         cache.centres.clear();
         cache.centres.extend_from_slice(centres);
         cache.owner.clear();
-        cache.owner.extend(order.iter().map(|&m| owner[m as usize]));
+        cache.owner.par_extend(
+            order
+                .par_iter()
+                .with_min_len(4096)
+                .map(|&m| owner[m as usize]),
+        );
         cache.offset.clear();
-        cache
-            .offset
-            .extend(order.iter().map(|&m| offset[m as usize]));
+        cache.offset.par_extend(
+            order
+                .par_iter()
+                .with_min_len(4096)
+                .map(|&m| offset[m as usize]),
+        );
         cache.rank.clear();
         cache.rank.resize(order.len(), 0);
         for (r, &mk) in order.iter().enumerate() {
             cache.rank[mk as usize] = r as u32;
         }
+        (cache.order, cache.positions) = (order, positions);
         cache
     }
 }
@@ -1320,6 +1479,76 @@ mod tests {
     /// The AVX2 passes against the portable ones, bit for bit, for every kernel width, on a
     /// periodic and a walled grid (rows that wrap or end at the array's end take the face-
     /// by-face path in both).
+    fn blocks_match<K: DeltaKernel>(periodic: [bool; 3], seed: u64) {
+        let mac = grid(periodic);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+        let n = mac.lay.n;
+        let positions: Vec<[f64; 3]> = (0..601)
+            .map(|_| std::array::from_fn(|b| rng.random_range(0.0..n[b] as f64 * mac.h[b])))
+            .collect();
+        let order = grid_order(&mac, &positions);
+        // the grid order does not depend on the order it starts from
+        let mut again: Vec<u32> = order.iter().rev().copied().collect();
+        grid_order_into(&mac, &positions, &mut Vec::new(), &mut again);
+        assert_eq!(again, order);
+        let stencils =
+            MarkerStencils::new::<K>(&mac, &positions, &order, MarkerStencils::default());
+        // the portable blocks give the entries of the vector ones (made above where the CPU
+        // has AVX2)
+        let (m, per) = (order.len(), 6 * K::POINTS);
+        let mut off = vec![0; m * per];
+        let mut w = vec![0.0; m * per];
+        let mut unknown = vec![0; m];
+        let mut reach = vec![[u32::MAX; 8]; m];
+        for ((((off, w), unknown), reach), order) in off
+            .chunks_mut(per * LANES)
+            .zip(w.chunks_mut(per * LANES))
+            .zip(unknown.chunks_mut(LANES))
+            .zip(reach.chunks_mut(LANES))
+            .zip(order.chunks(LANES))
+        {
+            let out = Block {
+                off,
+                w,
+                unknown,
+                reach,
+            };
+            stencil_block::<K, false>(&mac, &positions, order, out);
+        }
+        assert_eq!(off, stencils.off);
+        assert!(
+            w.iter()
+                .zip(&stencils.w)
+                .all(|(a, b)| a.to_bits() == b.to_bits())
+        );
+        assert_eq!(unknown, stencils.unknown);
+        assert_eq!(reach, stencils.reach);
+        // each place's slabs: those of its z-planes, in their order, each once
+        let slab_len = (SLAB_PLANES * mac.lay.stride[2]) as u32;
+        for (r, got) in stencils.reach.iter().enumerate() {
+            let mut seen = [u32::MAX; 8];
+            let planes = stencils.planes(r, 2).iter().chain(stencils.planes(r, 0));
+            for (q, &z) in planes.enumerate() {
+                if !seen[..q].contains(&(z / slab_len)) {
+                    seen[q] = z / slab_len;
+                }
+            }
+            assert_eq!(&seen, got, "place {r}");
+        }
+    }
+
+    #[test]
+    fn stencil_blocks_portable_and_vector_and_their_slabs_agree() {
+        for (s, periodic) in [[true; 3], [false; 3], [true, false, true]]
+            .into_iter()
+            .enumerate()
+        {
+            blocks_match::<Roma3>(periodic, 40 + s as u64);
+            blocks_match::<Peskin4>(periodic, 50 + s as u64);
+            blocks_match::<Trilinear>(periodic, 60 + s as u64);
+        }
+    }
+
     fn vector_passes_match<K: DeltaKernel>(periodic: [bool; 3], seed: u64) {
         #[cfg(target_arch = "x86_64")]
         {

@@ -50,6 +50,25 @@ pub trait DeltaKernel: Copy + Send + Sync + 'static {
         }
         (first, w)
     }
+
+    /// The stencils of `L` points at once, lane by lane the values of
+    /// [`DeltaKernel::stencil`] (the first index as a float): a kernel whose weights are
+    /// plain arithmetic writes this as loops over lanes that compile to vector code (the
+    /// stencils of moving markers are made every step). `ROUND`: the caller runs with
+    /// SSE4.1 or later, where `f64::ceil` is one instruction (without it, a library call).
+    #[inline(always)]
+    fn stencil_lanes<const L: usize, const ROUND: bool>(s: &[f64; L]) -> ([f64; L], [[f64; L]; 4]) {
+        let mut first = [0.0; L];
+        let mut w = [[0.0; L]; 4];
+        for l in 0..L {
+            let (f, wl) = Self::stencil(s[l]);
+            first[l] = f as f64;
+            for (wp, v) in w.iter_mut().zip(wl) {
+                wp[l] = v;
+            }
+        }
+        (first, w)
+    }
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -107,6 +126,30 @@ impl DeltaKernel for Roma3 {
                 0.0,
             ],
         )
+    }
+
+    /// [`Roma3::stencil`] lane by lane, the same operations (the same bits: `first + 1`
+    /// is exact either as an integer or as a float), with no conversion to an integer.
+    #[inline(always)]
+    fn stencil_lanes<const L: usize, const ROUND: bool>(s: &[f64; L]) -> ([f64; L], [[f64; L]; 4]) {
+        const SIXTH: f64 = 1.0 / 6.0;
+        const THIRD: f64 = 1.0 / 3.0;
+        let mut first = [0.0; L];
+        let mut w = [[0.0; L]; 4];
+        for l in 0..L {
+            let f = if ROUND {
+                (s[l] - Self::HALF_WIDTH).ceil()
+            } else {
+                ceil_index(s[l] - Self::HALF_WIDTH) as f64
+            };
+            let t = (f + 1.0) - s[l];
+            let root = (1.0 - 3.0 * t * t).max(0.0).sqrt();
+            first[l] = f;
+            w[0][l] = (2.0 + 3.0 * t - root) * SIXTH;
+            w[1][l] = (1.0 + root) * THIRD;
+            w[2][l] = (2.0 - 3.0 * t - root) * SIXTH;
+        }
+        (first, w)
     }
 }
 
@@ -218,6 +261,40 @@ mod tests {
             }
             assert_eq!(w[3], 0.0);
         }
+    }
+
+    fn lanes_give_the_bits_of_one_by_one<K: DeltaKernel>() {
+        // stencil_lanes must return exactly DeltaKernel::stencil's first index and weights
+        // (the moving-marker stencils rely on it for the bits of the reference passes)
+        let mut s = [0.0; 8];
+        for t in 0..1000 {
+            for (l, sl) in s.iter_mut().enumerate() {
+                *sl = -3.1 + (t * 8 + l) as f64 * 0.001_234_567;
+            }
+            let round = K::stencil_lanes::<8, true>(&s);
+            let plain = K::stencil_lanes::<8, false>(&s);
+            for (l, &sl) in s.iter().enumerate() {
+                let (first, w) = K::stencil(sl);
+                for (f, ws) in [&round, &plain] {
+                    assert_eq!(f[l], first as f64, "{} first at {sl}", K::NAME);
+                    for p in 0..4 {
+                        assert_eq!(
+                            ws[p][l].to_bits(),
+                            w[p].to_bits(),
+                            "{} point {p} at {sl}",
+                            K::NAME
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn stencils_in_lanes_give_the_bits_of_stencils_one_by_one() {
+        lanes_give_the_bits_of_one_by_one::<Trilinear>();
+        lanes_give_the_bits_of_one_by_one::<Roma3>();
+        lanes_give_the_bits_of_one_by_one::<Peskin4>();
     }
 
     #[test]
