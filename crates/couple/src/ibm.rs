@@ -274,12 +274,7 @@ impl Stencil {
 /// z-planes per slab of the parallel spreading: each slab is one task (all three components).
 const SLAB_PLANES: usize = 8;
 
-/// The markers in the order of the grid cells that hold them (z, then y, then x; periodic
-/// axes wrapped, others clamped to the padded grid; ties in marker order): a pass over the
-/// markers in this order runs through the grid plane by plane, and the markers that reach a
-/// z-slab lie close together. Each marker's key (padded cell index, marker index) is made
-/// once and the keys sorted in parallel: they are unique, so the order is the same for any
-/// number of threads.
+/// [`grid_order_into`] with no earlier order.
 #[cfg(test)]
 fn grid_order(mac: &MacGrid, positions: &[[f64; 3]]) -> Vec<u32> {
     let mut order = Vec::new();
@@ -287,11 +282,15 @@ fn grid_order(mac: &MacGrid, positions: &[[f64; 3]]) -> Vec<u32> {
     order
 }
 
-/// [`grid_order`] into `order`, which holds on entry the order of an earlier call for the
-/// same markers (or nothing): the keys are made in that order, so that after a small motion
-/// they are sorted already or nearly, which an adaptive merge sort takes in about one pass.
-/// The keys are unique, so the result does not depend on the order on entry. `keys`: a
-/// buffer kept between calls.
+/// The markers in the order of the grid cells that hold them (z, then y, then x; periodic
+/// axes wrapped, others clamped to the padded grid; ties in marker order), into `order`: a
+/// pass over the markers in this order runs through the grid plane by plane, and the
+/// markers that reach a z-slab lie close together. Each marker's key (padded cell index,
+/// marker index) is made once and the keys sorted in parallel. `order` holds on entry the
+/// order of an earlier call for the same markers (or nothing): the keys are made in that
+/// order, so that after a small motion they are sorted already or nearly, which an adaptive
+/// merge sort takes in about one pass. The keys are unique, so the result depends neither
+/// on the order on entry nor on the number of threads. `keys`: a buffer kept between calls.
 fn grid_order_into(
     mac: &MacGrid,
     positions: &[[f64; 3]],
@@ -1476,16 +1475,24 @@ mod tests {
         }
     }
 
-    /// The AVX2 passes against the portable ones, bit for bit, for every kernel width, on a
-    /// periodic and a walled grid (rows that wrap or end at the array's end take the face-
-    /// by-face path in both).
+    /// `count` points spread at random over the grid's interior, m.
+    fn random_positions(
+        mac: &MacGrid,
+        rng: &mut Xoshiro256PlusPlus,
+        count: usize,
+    ) -> Vec<[f64; 3]> {
+        let n = mac.lay.n;
+        (0..count)
+            .map(|_| std::array::from_fn(|b| rng.random_range(0.0..n[b] as f64 * mac.h[b])))
+            .collect()
+    }
+
+    /// The stencils made in blocks, portable against AVX2 (entry for entry), with each
+    /// place's slabs against those of its z-planes; and the grid order from any start.
     fn blocks_match<K: DeltaKernel>(periodic: [bool; 3], seed: u64) {
         let mac = grid(periodic);
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
-        let n = mac.lay.n;
-        let positions: Vec<[f64; 3]> = (0..601)
-            .map(|_| std::array::from_fn(|b| rng.random_range(0.0..n[b] as f64 * mac.h[b])))
-            .collect();
+        let positions = random_positions(&mac, &mut rng, 601);
         let order = grid_order(&mac, &positions);
         // the grid order does not depend on the order it starts from
         let mut again: Vec<u32> = order.iter().rev().copied().collect();
@@ -1549,6 +1556,9 @@ mod tests {
         }
     }
 
+    /// The AVX2 passes against the portable ones, bit for bit, for every kernel width, on a
+    /// periodic and a walled grid (rows that wrap or end at the array's end take the face-
+    /// by-face path in both).
     fn vector_passes_match<K: DeltaKernel>(periodic: [bool; 3], seed: u64) {
         #[cfg(target_arch = "x86_64")]
         {
@@ -1557,10 +1567,7 @@ mod tests {
             }
             let mac = grid(periodic);
             let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
-            let n = mac.lay.n;
-            let positions: Vec<[f64; 3]> = (0..600)
-                .map(|_| std::array::from_fn(|b| rng.random_range(0.0..n[b] as f64 * mac.h[b])))
-                .collect();
+            let positions = random_positions(&mac, &mut rng, 600);
             let order = grid_order(&mac, &positions);
             let stencils =
                 MarkerStencils::new::<K>(&mac, &positions, &order, MarkerStencils::default());
