@@ -462,6 +462,9 @@ fn in_place_steps_give_the_two_lattice_bits() {
     // for bit the same after odd and even step counts (the two states of the AA pattern),
     // in every diagnostic: fields, totals, the momentum exchange of the obstacle links;
     // and a checkpoint taken between the two in-place steps must continue the same bits.
+    // Also with the obstacles' links interpolated (Bouzidi et al. 2001: walls nearer and
+    // farther than half way, second populations behind the fluid cell, in periodic ghosts
+    // among them, or opposite it).
     use granflow_fluid::lbm::LatticeFluid;
     use granflow_fluid::lbm::lattice::{D3Q27, Lattice, Real};
     struct Out {
@@ -469,7 +472,11 @@ fn in_place_steps_give_the_two_lattice_bits() {
         totals: Vec<u64>,
         exchange: Vec<u64>,
     }
-    fn lattice<L: Lattice, T: Real>(collision: Collision, in_place: bool) -> Lbm<L, T> {
+    fn lattice<L: Lattice, T: Real>(
+        collision: Collision,
+        in_place: bool,
+        interpolated: bool,
+    ) -> Lbm<L, T> {
         let lid = LbmBoundary::Wall {
             velocity: [0.03, 0.0, 0.0],
         };
@@ -498,6 +505,11 @@ fn in_place_steps_give_the_two_lattice_bits() {
                 };
             d2 < 25.0 || (c[0] > 20 && c[0] < 24 && c[1] < 5)
         });
+        if interpolated {
+            lbm.set_obstacle_wall_distance(&|x, q| {
+                0.05 + 0.1 * ((x[0] + 2 * x[1] + 3 * x[2] + q) % 10) as f64
+            });
+        }
         lbm.set_equilibrium(&swirl(cells[0], 0.03));
         lbm
     }
@@ -520,21 +532,25 @@ fn in_place_steps_give_the_two_lattice_bits() {
             exchange,
         }
     }
-    fn check<L: Lattice, T: Real>(collision: Collision, threads: usize) {
+    fn check<L: Lattice, T: Real>(collision: Collision, threads: usize, interpolated: bool) {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
             .unwrap();
         pool.install(|| {
-            let mut aa = lattice::<L, T>(collision, true);
-            let mut two = lattice::<L, T>(collision, false);
+            let mut aa = lattice::<L, T>(collision, true, interpolated);
+            let mut two = lattice::<L, T>(collision, false, interpolated);
             assert_eq!((aa.pattern(), two.pattern()), ("aa", "two-lattice"));
             let mut checkpoint = None;
             for n in 1..=11 {
                 aa.step();
                 two.step();
                 let (a, b) = (out(&aa), out(&two));
-                let what = format!("{} {} {collision:?}, step {n}", L::NAME, T::NAME);
+                let what = format!(
+                    "{} {} {collision:?}, interpolated {interpolated}, step {n}",
+                    L::NAME,
+                    T::NAME
+                );
                 assert!(a.fields == b.fields, "fields: {what}");
                 assert!(a.totals == b.totals, "totals: {what}");
                 assert!(
@@ -547,7 +563,7 @@ fn in_place_steps_give_the_two_lattice_bits() {
             }
             // a restart from step 5 (state S) continues both ways with the same bits
             for in_place in [true, false] {
-                let mut again = lattice::<L, T>(collision, in_place);
+                let mut again = lattice::<L, T>(collision, in_place, interpolated);
                 LatticeFluid::restore(&mut again, checkpoint.as_ref().unwrap()).unwrap();
                 for _ in 5..11 {
                     again.step();
@@ -559,19 +575,20 @@ fn in_place_steps_give_the_two_lattice_bits() {
             }
         });
     }
-    for threads in [1, 2] {
-        check::<D3Q19, f64>(Collision::Trt { magic: 0.25 }, threads);
-        check::<D3Q19, f32>(Collision::Regularized, threads);
+    for interpolated in [false, true] {
+        for threads in [1, 2] {
+            check::<D3Q19, f64>(Collision::Trt { magic: 0.25 }, threads, interpolated);
+            check::<D3Q19, f32>(Collision::Regularized, threads, interpolated);
+        }
+        check::<D2Q9, f32>(Collision::Bgk, 1, interpolated);
+        check::<D3Q27, f64>(Collision::Trt { magic: 3.0 / 16.0 }, 1, interpolated);
     }
-    check::<D2Q9, f32>(Collision::Bgk, 1);
-    check::<D3Q27, f64>(Collision::Trt { magic: 3.0 / 16.0 }, 1);
 }
 
 #[test]
-fn interpolated_links_fall_back_to_two_lattices_with_the_same_bits() {
-    // Bouzidi's interpolated bounce-back reads a second population, which the in-place
-    // pattern cannot move back: such a lattice steps between two lattices, switching
-    // mid-run (from either state of the AA pattern) without changing a bit
+fn interpolated_links_set_mid_run_keep_the_two_lattice_bits() {
+    // Bouzidi's interpolated bounce-back set on a lattice mid-run, from either state of
+    // the AA pattern, goes on in place with the bits of two lattices
     let s = LbmSettings {
         cells: [24, 18, 16],
         dim: 3,
@@ -588,7 +605,8 @@ fn interpolated_links_fall_back_to_two_lattices_with_the_same_bits() {
         for n in 0..12 {
             if n == switch_at {
                 lbm.set_obstacle_wall_distance(&|x, q| 0.3 + 0.05 * ((x[2] + q) % 9) as f64);
-                assert_eq!(lbm.pattern(), "two-lattice");
+                let pattern = if in_place { "aa" } else { "two-lattice" };
+                assert_eq!(lbm.pattern(), pattern);
             }
             lbm.step();
         }

@@ -60,6 +60,27 @@ impl<T: Real> Bounce<T> {
         }
     }
 
+    /// Where the second population lies after a streamed in-place sweep (state S of the
+    /// AA pattern, [`unfill`]), which puts f*_p(y) into P_pbar(y + c_p). With the link
+    /// from fluid cell x along c_q (source P_q(x), target P_qbar(x + c_q)) the second is
+    /// one of three, told apart by its distance d from the source, without a division:
+    /// - the source itself (halfway; d = 0): in S at the target;
+    /// - f*_q(x - c_q) (Bouzidi, wall nearer than half way; d = -offset of c_q, less than
+    ///   a plane): in S at P_qbar(x) = target + d;
+    /// - f*_qbar(x) (wall half way or farther; d a multiple of the plane): in S at
+    ///   P_q(x - c_q) = source - (target - second).
+    #[inline(always)]
+    pub(crate) fn second_in_state_s(&self, plane: usize) -> usize {
+        let d = self.second as isize - self.source as isize;
+        if d == 0 {
+            self.target
+        } else if d.unsigned_abs() < plane {
+            (self.target as isize + d) as usize
+        } else {
+            (self.source as isize - (self.target as isize - self.second as isize)) as usize
+        }
+    }
+
     /// An entry that is overwritten before use.
     pub(crate) fn placeholder() -> Bounce<T> {
         Bounce {
@@ -270,17 +291,26 @@ pub(crate) fn fill_with<L: Lattice, T: Real>(lbm: &mut Lbm<L, T>, obstacles: boo
 /// it to the periodic image, and where it is solid the link of [`fill`] runs backwards,
 /// P_qbar(x) = P_q(x - c_q) + 2 w_q rho_w (c_q . u_w) / c_s^2: the value the two-lattice
 /// step's fill writes, computed the same way, in the slot the next sweep reads for f_q(x).
-/// Only halfway links can run backwards ([`Lbm::in_place_possible`]).
+/// Bouzidi's links read their second population where state S holds it
+/// ([`Bounce::second_in_state_s`]), after the periodic copy has brought the values pushed
+/// across a periodic face to their images.
+///
+/// No link reads a slot that another writes: a link of fluid cell x along c_q writes
+/// P_q(x) (x + c_q solid); it reads the target P_qbar(x + c_q) (a solid cell's slot), and
+/// P_qbar(x') with x' - c_q' fluid or P_q'(x' - c_q') with x' fluid, neither of which is a
+/// written slot (that would need x' - c_q', or x', to be solid).
 pub(crate) fn unfill<L: Lattice, T: Real>(lbm: &mut Lbm<L, T>) {
     periodic_copy_with(lbm, true);
     let links = std::mem::take(&mut lbm.links);
+    let plane = lbm.plane;
     each_link(&links.bounce, &mut lbm.f, |b, f| {
-        debug_assert!(b.second == b.source);
-        // SAFETY: the links' indices lie inside the population buffer; each source (a fluid
-        // slot) is written by its link alone, and no link writes a target
+        // SAFETY: the links' indices (and the second's place in state S, a fluid or
+        // ghost slot) lie inside the population buffer; each source is written by its
+        // link alone, and no link reads a written slot (above)
         unsafe {
             let v = *f.add(b.target);
-            *f.add(b.source) = b.w1 * v + b.w2 * v + b.add;
+            let second = *f.add(b.second_in_state_s(plane));
+            *f.add(b.source) = b.w1 * v + b.w2 * second + b.add;
         }
     });
     lbm.links = links;

@@ -537,11 +537,11 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         self.steps += 1;
     }
 
-    /// Whether the boundaries allow in-place steps: every link a halfway bounce-back (the
-    /// value it writes comes from one population, which the unfill can move back), no
-    /// pressure face (its extrapolation reads the moments of the state before the sweep).
+    /// Whether the boundaries allow in-place steps: no pressure face (its extrapolation
+    /// reads the moments of the state before the sweep). Bounce-back links, halfway or
+    /// interpolated, run backwards after a streamed sweep ([`boundary::unfill`]).
     pub fn in_place_possible(&self) -> bool {
-        self.links.anti.is_empty() && self.links.bounce.iter().all(|b| b.second == b.source)
+        self.links.anti.is_empty()
     }
 
     /// In-place (AA pattern) steps where the boundaries allow them (`true`, the default
@@ -787,6 +787,21 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         self.steps += 1;
     }
 
+    /// The interior cell (padded index) whose populations periodic ghost cell `cell` copies.
+    fn periodic_image(&self, cell: usize) -> usize {
+        let st = self.strides;
+        let mut p = [cell % st[1], (cell / st[1]) % self.padded[1], cell / st[2]];
+        for (a, pa) in p.iter_mut().enumerate() {
+            let (g, n) = (self.first[a], self.padded[a] - 2 * self.first[a]);
+            if *pa < g {
+                *pa += n;
+            } else if *pa >= g + n {
+                *pa -= n;
+            }
+        }
+        p[0] + st[1] * p[1] + st[2] * p[2]
+    }
+
     /// Interior coordinates of padded cell `cell`.
     fn interior_of(&self, cell: usize) -> [usize; 3] {
         let st = self.strides;
@@ -805,11 +820,18 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
             let b = &self.links.bounce[l];
             let (q, cell) = (b.source / self.plane, b.source % self.plane);
             let f = self.post(q, cell);
-            // in state S every link is halfway (its second population is its source)
+            // the second population as the next fill reads it: a periodic ghost's from its
+            // image (the ghost still holds the copy the last fill made)
             let second = if b.second == b.source {
                 f
             } else {
-                self.f[b.second]
+                let (p, y) = (b.second / self.plane, b.second % self.plane);
+                let y = if self.tag[y] == GHOST {
+                    self.periodic_image(y)
+                } else {
+                    y
+                };
+                self.post(p, y)
             };
             let back = b.w1 * f + b.w2 * second + b.add;
             sink(self.interior_of(cell), q, (f + back).f64());
