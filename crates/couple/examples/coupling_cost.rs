@@ -2,7 +2,7 @@
 //! phi = 0.3, d/dx = 12, Stokes flow.
 //! `cargo run --release -p granflow-couple --example coupling_cost [STEPS]`
 //! - CFD: wall time per step of the bare fluid step, of the step with an idle forcing (what
-//!   the step itself adds for a forcing: a ghost refill) and of the step with Uhlmann
+//!   the step itself adds for a forcing: the ghost fill before it, walls only) and of the step with Uhlmann
 //!   forcing (1 and 3 forcing iterations; and 1 with the spheres moving, their stencils
 //!   made afresh every step), the coupling's share and its cost per marker;
 //!   the four runs step in turn, in rounds of 5 steps, STEPS / 5 rounds, each keeping its
@@ -83,10 +83,13 @@ fn main() {
             })
             .collect();
         let (round, rounds) = (5, (steps / 5).max(2));
-        // a forcing that does nothing but is active: the step's own cost of a forcing
-        // (the ghost refill after it)
+        // a forcing that does nothing but is active, reading the ghosts as the IBM does:
+        // the step's own cost of a forcing (the ghost fills around it)
         struct Idle;
         impl granflow_fluid::cfd::StageForcing for Idle {
+            fn reads_periodic_ghosts(&self) -> bool {
+                false
+            }
             fn apply(&mut self, _: &Cfd, _: &mut [Vec<f64>], _: f64) -> granflow_core::Result<()> {
                 Ok(())
             }
@@ -129,7 +132,7 @@ fn main() {
             }
         }
         println!(
-            "{n}^3 cells, {} spheres; CFD bare step {:.2} ms; with an idle forcing (the ghost refill only) {:.2} ms",
+            "{n}^3 cells, {} spheres; CFD bare step {:.2} ms; with an idle forcing (the ghost fill before it) {:.2} ms",
             geo.centres.len(),
             1e3 * t_bare,
             1e3 * t_idle

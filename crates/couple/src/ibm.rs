@@ -1224,6 +1224,11 @@ impl<K: DeltaKernel> Ibm<K> {
 }
 
 impl<K: DeltaKernel> StageForcing for Ibm<K> {
+    /// Interpolation wraps its indices on periodic axes ([`MacGrid::read_index`]).
+    fn reads_periodic_ghosts(&self) -> bool {
+        false
+    }
+
     fn apply(&mut self, cfd: &Cfd, u: &mut [Vec<f64>], dt_stage: f64) -> Result<()> {
         let t0 = std::time::Instant::now();
         let mac = MacGrid::of(cfd);
@@ -1714,6 +1719,76 @@ mod tests {
     /// bits of interpolating and spreading marker by marker (in grid order) in one thread
     /// (the order of the additions at each face is that order either way), in a periodic
     /// box and in a walled one (where spreading skips the faces on the walls).
+    /// The ghost fill before the forcing skips the periodic axes, which the IBM reads by
+    /// wrapping: steps (central convection, moving spheres) give the bits of steps with a
+    /// full fill before it, with walls on the first or the last axis (either order of the
+    /// fills).
+    #[test]
+    fn skipping_periodic_ghosts_before_the_forcing_keeps_the_bits() {
+        use granflow_fluid::Grid;
+        /// The IBM with the full fill before it.
+        struct FullFill<'a>(&'a mut Ibm<Roma3>);
+        impl StageForcing for FullFill<'_> {
+            fn apply(&mut self, cfd: &Cfd, u: &mut [Vec<f64>], dt: f64) -> Result<()> {
+                self.0.apply(cfd, u, dt)
+            }
+        }
+        for walls in [0, 2] {
+            let n = [18, 15, 21];
+            let h = 0.01;
+            let grid = Grid::new(&n, [0.0; 3], [h * 18.0, h * 15.0, h * 21.0]).unwrap();
+            let mut settings = resolved_cfd_settings(
+                grid,
+                Boundary::Periodic,
+                1000.0,
+                1e-3,
+                [0.5, 0.2, 0.0],
+                false,
+                1e-9,
+            );
+            settings.boundaries[walls] = [Boundary::NoSlip { velocity: [0.0; 3] }; 2];
+            // spheres across periodic faces and near the walls
+            let centre = vec![[0.02, 0.07, 0.10], [0.13, 0.01, 0.19], [0.09, 0.10, 0.03]];
+            let mut bodies = Bodies::at_rest(centre, vec![0.025, 0.02, 0.03]);
+            let mut rng = Xoshiro256PlusPlus::seed_from_u64(5);
+            for p in 0..3 {
+                bodies.velocity[p] = std::array::from_fn(|_| rng.random_range(-0.1..0.1));
+                bodies.omega[p] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
+            }
+            let run = |full: bool| -> Vec<Vec<f64>> {
+                let mut cfd = Cfd::new(settings.clone()).unwrap();
+                cfd.set_velocity(|x| {
+                    [
+                        0.05 * (40.0 * x[1]).sin(),
+                        0.03 * (30.0 * x[2]).cos(),
+                        0.02 * (50.0 * x[0]).sin(),
+                    ]
+                })
+                .unwrap();
+                let mut ibm = Ibm::<Roma3>::new(&cfd, bodies.clone(), 2, 0.3).unwrap();
+                assert!(!ibm.reads_periodic_ghosts());
+                for _ in 0..3 {
+                    if full {
+                        cfd.step_forced(1e-3, &mut FullFill(&mut ibm)).unwrap();
+                    } else {
+                        cfd.step_forced(1e-3, &mut ibm).unwrap();
+                    }
+                }
+                cfd.state().2.to_vec()
+            };
+            let (skipped, full) = (run(false), run(true));
+            for a in 0..3 {
+                assert!(
+                    skipped[a]
+                        .iter()
+                        .zip(&full[a])
+                        .all(|(x, y)| x.to_bits() == y.to_bits()),
+                    "walls on axis {walls}, component {a}: faces differ"
+                );
+            }
+        }
+    }
+
     #[test]
     fn forcing_in_slabs_gives_the_bits_of_marker_by_marker_forcing_for_any_thread_count() {
         use granflow_fluid::Grid;

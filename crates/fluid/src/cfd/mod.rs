@@ -272,6 +272,20 @@ impl Cfd {
         }
     }
 
+    /// [`Cfd::fill_velocity`] on the axes that are not periodic: each axis's ghosts come
+    /// from the lines along it, so a full fill after this one gives the bits of two full
+    /// fills, whatever the periodic ghosts held in between.
+    fn fill_velocity_walls(&self, u: &mut [Vec<f64>]) {
+        for a in 0..self.lay.dim {
+            if self.settings.boundaries[a][0] == Boundary::Periodic {
+                continue;
+            }
+            for (comp, uc) in u.iter_mut().enumerate() {
+                fill_velocity_ghosts(&self.lay, a, comp, &self.settings.boundaries[a], uc);
+            }
+        }
+    }
+
     fn fill_ghosts_all(&mut self) {
         let mut u = std::mem::take(&mut self.u);
         self.fill_velocity(&mut u);
@@ -381,11 +395,17 @@ impl Cfd {
                 }
             }
             self.momentum_seconds += t0.elapsed().as_secs_f64();
-            self.fill_velocity(&mut next);
             if forcing.active() {
+                // the ghosts the forcing reads (on periodic axes it may wrap instead), then
+                // all of them again from what it left
+                if forcing.reads_periodic_ghosts() {
+                    self.fill_velocity(&mut next);
+                } else {
+                    self.fill_velocity_walls(&mut next);
+                }
                 forcing.apply(self, &mut next, w_stage * dt)?;
-                self.fill_velocity(&mut next);
             }
+            self.fill_velocity(&mut next);
             let (iters, resid) = self.project(&mut next, w_stage, dt)?;
             self.fill_velocity(&mut next);
             self.u_next = std::mem::replace(&mut self.u, next);
@@ -852,9 +872,17 @@ pub trait StageForcing {
     fn active(&self) -> bool {
         true
     }
+    /// Whether [`StageForcing::apply`] reads the ghost layers of periodic axes. A forcing
+    /// that wraps its indices into the interior there says `false`, and the ghost fill
+    /// before it skips those axes (on a 55^3 periodic grid a full fill costs 4-5 % of a
+    /// Stokes step, docs/performance.md).
+    fn reads_periodic_ghosts(&self) -> bool {
+        true
+    }
     /// `u` holds the tentative face velocities of this stage with their ghost values
-    /// filled; add the forcing's increment dt_stage f / rho to the unknown faces
-    /// ([`Cfd::unknown_faces`]). `dt_stage` is the stage's weight times the step, s.
+    /// filled (on periodic axes only if [`StageForcing::reads_periodic_ghosts`]); add the
+    /// forcing's increment dt_stage f / rho to the unknown faces ([`Cfd::unknown_faces`]).
+    /// `dt_stage` is the stage's weight times the step, s.
     fn apply(&mut self, cfd: &Cfd, u: &mut [Vec<f64>], dt_stage: f64) -> Result<()>;
 }
 
