@@ -689,7 +689,7 @@ struct Block<'a> {
 /// The stencils of the markers `order` (at most [`LANES`]) into their places' entries of
 /// [`MarkerStencils`] (`out`): first the weights of all of them, lane by lane as vector
 /// loops ([`DeltaKernel::stencil_lanes`], one division per axis as [`MacGrid::stencils`]
-/// divides), then the offsets, bits and slabs marker by marker.
+/// divides), then the offsets, bits and slabs, lane by lane as well.
 #[inline(always)]
 fn stencil_block<K: DeltaKernel, const ROUND: bool>(
     mac: &MacGrid,
@@ -719,68 +719,90 @@ fn stencil_block<K: DeltaKernel, const ROUND: bool>(
             (first[b][v], weight[b][v]) = K::stencil_lanes::<LANES, ROUND>(&s);
         }
     }
-    for l in 0..n {
-        let off = &mut out.off[l * per..(l + 1) * per];
-        let w = &mut out.w[l * per..(l + 1) * per];
-        let mut bits = 0u64;
-        // the padded z-indices of the z-points, face then centre
-        let mut planes = [0isize; 8];
-        let all = (1u64 << p) - 1;
-        for b in 0..3 {
-            let stride = mac.lay.stride[b] as isize;
-            let g = mac.lay.g[b] as isize;
-            let n = mac.lay.n[b] as isize;
-            for v in 0..2 {
-                let start = first[b][v][l] as isize;
-                let at = (b * 2 + v) * p;
-                let mut index = [0isize; 4];
-                if mac.periodic[b] && start >= 0 && start + p as isize <= n {
-                    // inside the periodic axis: no point wraps
-                    for (q, i) in index.iter_mut().enumerate().take(p) {
-                        *i = start + q as isize + g;
-                    }
-                } else {
-                    for (q, i) in index.iter_mut().enumerate().take(p) {
-                        *i = mac.read_index(b, start + q as isize) + g;
+    // then per axis and stencil the points' padded indices, offsets and unknown-face bits,
+    // and the z-planes, all lane by lane (integer vector loops; the branches of the
+    // marker-by-marker version as selects)
+    let mut bits = [0u64; LANES];
+    // the padded z-indices of the z-points, face then centre, by lane
+    let mut planes = [[0u32; LANES]; 8];
+    let all = (1u64 << p) - 1;
+    for b in 0..3 {
+        let stride = mac.lay.stride[b] as u32;
+        let g = mac.lay.g[b] as i32;
+        let nb = mac.lay.n[b] as i32;
+        for v in 0..2 {
+            let mut start = [0i32; LANES];
+            for (s, &f) in start.iter_mut().zip(&first[b][v]) {
+                *s = f as i32;
+            }
+            let at = (b * 2 + v) * p;
+            for q in 0..p {
+                let mut index = [0u32; LANES];
+                let mut far = false;
+                for (x, &s) in index.iter_mut().zip(&start) {
+                    let i = s + q as i32;
+                    let i = if mac.periodic[b] {
+                        // wrapped once (a stencil reaches a few cells past either end)
+                        far |= i < -nb || i >= 2 * nb;
+                        let i = if i < 0 { i + nb } else { i };
+                        if i >= nb { i - nb } else { i }
+                    } else {
+                        i.clamp(-g, nb + g - 1)
+                    };
+                    *x = (i + g) as u32;
+                }
+                if far {
+                    // a point more than a period out: as [`MacGrid::read_index`] wraps it
+                    for (x, &s) in index.iter_mut().zip(&start) {
+                        *x = (mac.read_index(b, (s + q as i32) as isize) + g as isize) as u32;
                     }
                 }
-                for q in 0..p {
-                    off[at + q] = (stride * index[q]) as u32;
+                for l in 0..n {
+                    out.off[l * per + at + q] = stride.wrapping_mul(index[l]);
+                    out.w[l * per + at + q] = weight[b][v][q][l];
                 }
                 if b == 2 {
-                    planes[v * p..(v + 1) * p].copy_from_slice(&index[..p]);
+                    planes[v * p + q] = index;
                 }
-                for q in 0..p {
-                    w[at + q] = weight[b][v][q][l];
+            }
+            // the points that are unknown faces of the components with this stencil (face
+            // on their own axis, centre on the others): every point on a periodic axis,
+            // else those in the component's range of unknown faces
+            for a in 0..3 {
+                if (a == b) != (v == 0) {
+                    continue;
                 }
-                // the points that are unknown faces of the components with this stencil
-                // (face on their own axis, centre on the others): every point on a periodic
-                // axis, else those in the component's range of unknown faces
-                for a in 0..3 {
-                    if (a == b) != (v == 0) {
-                        continue;
+                let shift = (a * 3 + b) * p;
+                if mac.periodic[b] {
+                    for x in &mut bits {
+                        *x |= all << shift;
                     }
-                    let points = if mac.periodic[b] {
-                        all
-                    } else {
-                        let r = mac.unknown[a][b];
-                        let lo = (r[0] - start).clamp(0, p as isize);
-                        let hi = (r[1] - start).clamp(0, p as isize);
-                        ((1u64 << hi) - 1) & !((1u64 << lo) - 1)
-                    };
-                    bits |= points << ((a * 3 + b) * p);
+                    continue;
+                }
+                let r = mac.unknown[a][b];
+                for (x, &s) in bits.iter_mut().zip(&start) {
+                    let lo = (r[0] as i64 - s as i64).clamp(0, p as i64) as u64;
+                    let hi = (r[1] as i64 - s as i64).clamp(0, p as i64) as u64;
+                    *x |= (((1u64 << hi) - 1) & !((1u64 << lo) - 1)) << shift;
                 }
             }
         }
-        out.unknown[l] = bits;
-        let mut seen = [u32::MAX; 8];
-        for (q, &z) in planes[..2 * p].iter().enumerate() {
-            let slab = (z as usize / SLAB_PLANES) as u32;
-            if !seen[..q].contains(&slab) {
-                seen[q] = slab;
+    }
+    out.unknown[..n].copy_from_slice(&bits[..n]);
+    // the slabs of the z-planes, each once, in the planes' order
+    let mut seen = [[u32::MAX; LANES]; 8];
+    for q in 0..2 * p {
+        for l in 0..LANES {
+            let slab = planes[q][l] / SLAB_PLANES as u32;
+            let mut again = false;
+            for earlier in &planes[..q] {
+                again |= earlier[l] / SLAB_PLANES as u32 == slab;
             }
+            seen[q][l] = if again { u32::MAX } else { slab };
         }
-        out.reach[l] = seen;
+    }
+    for (l, reach) in out.reach.iter_mut().enumerate().take(n) {
+        *reach = std::array::from_fn(|q| seen[q][l]);
     }
 }
 
@@ -964,29 +986,26 @@ impl StencilCache {
                 cache.slabs[s as usize].push(r as u32);
             }
         }
-        cache.volume.clear();
-        cache.volume.par_extend(
-            order
-                .par_iter()
-                .with_min_len(4096)
-                .map(|&m| volume[m as usize]),
-        );
         cache.centres.clear();
         cache.centres.extend_from_slice(centres);
-        cache.owner.clear();
-        cache.owner.par_extend(
-            order
-                .par_iter()
-                .with_min_len(4096)
-                .map(|&m| owner[m as usize]),
-        );
-        cache.offset.clear();
-        cache.offset.par_extend(
-            order
-                .par_iter()
-                .with_min_len(4096)
-                .map(|&m| offset[m as usize]),
-        );
+        // the markers' volumes, spheres and offsets in grid order, in one pass
+        let m = order.len();
+        cache.volume.resize(m, 0.0);
+        cache.owner.resize(m, 0);
+        cache.offset.resize(m, [0.0; 3]);
+        const GATHER: usize = 4096;
+        cache
+            .volume
+            .par_chunks_mut(GATHER)
+            .zip(cache.owner.par_chunks_mut(GATHER))
+            .zip(cache.offset.par_chunks_mut(GATHER))
+            .zip(order.par_chunks(GATHER))
+            .for_each(|(((v, p), o), order)| {
+                for (((v, p), o), &mk) in v.iter_mut().zip(p).zip(o).zip(order) {
+                    let mk = mk as usize;
+                    (*v, *p, *o) = (volume[mk], owner[mk], offset[mk]);
+                }
+            });
         cache.rank.clear();
         cache.rank.resize(order.len(), 0);
         for (r, &mk) in order.iter().enumerate() {
