@@ -2,9 +2,9 @@
 //! phi = 0.3, d/dx = 12, Stokes flow.
 //! `cargo run --release -p granflow-couple --example coupling_cost [STEPS]`
 //! - CFD: wall time per step of the bare fluid step, of the step with an idle forcing (what
-//!   the step itself adds for a forcing: the ghost fill before it, walls only) and of the step with Uhlmann
-//!   forcing (1 and 3 forcing iterations; and 1 with the spheres moving, their stencils
-//!   made afresh every step), the coupling's share and its cost per marker;
+//!   the step itself adds for a forcing: the ghost fill before it, walls only) and of the
+//!   step with Uhlmann forcing (1 and 3 forcing iterations; and 1 with the spheres moving,
+//!   their stencils made afresh every step), the coupling's share and its cost per marker;
 //!   the four runs step in turn, in rounds of 5 steps, STEPS / 5 rounds, each keeping its
 //!   fastest;
 //! - LBM: cell updates per second with the spheres (Bouzidi links) against the bare lattice,

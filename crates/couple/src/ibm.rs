@@ -790,15 +790,12 @@ fn stencil_block<K: DeltaKernel, const ROUND: bool>(
     }
     out.unknown[..n].copy_from_slice(&bits[..n]);
     // the slabs of the z-planes, each once, in the planes' order
+    let slabs = planes.map(|z| z.map(|z| z / SLAB_PLANES as u32));
     let mut seen = [[u32::MAX; LANES]; 8];
     for q in 0..2 * p {
         for l in 0..LANES {
-            let slab = planes[q][l] / SLAB_PLANES as u32;
-            let mut again = false;
-            for earlier in &planes[..q] {
-                again |= earlier[l] / SLAB_PLANES as u32 == slab;
-            }
-            seen[q][l] = if again { u32::MAX } else { slab };
+            let again = slabs[..q].iter().any(|earlier| earlier[l] == slabs[q][l]);
+            seen[q][l] = if again { u32::MAX } else { slabs[q][l] };
         }
     }
     for (l, reach) in out.reach.iter_mut().enumerate().take(n) {

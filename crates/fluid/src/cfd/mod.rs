@@ -265,19 +265,16 @@ impl Cfd {
     }
 
     fn fill_velocity(&self, u: &mut [Vec<f64>]) {
-        for a in 0..self.lay.dim {
-            for (comp, uc) in u.iter_mut().enumerate() {
-                fill_velocity_ghosts(&self.lay, a, comp, &self.settings.boundaries[a], uc);
-            }
-        }
+        self.fill_velocity_axes(u, true);
     }
 
-    /// [`Cfd::fill_velocity`] on the axes that are not periodic: each axis's ghosts come
-    /// from the lines along it, so a full fill after this one gives the bits of two full
-    /// fills, whatever the periodic ghosts held in between.
-    fn fill_velocity_walls(&self, u: &mut [Vec<f64>]) {
+    /// The velocity ghosts of every axis, or with `periodic` false of the axes that are not
+    /// periodic only: each axis's ghosts come from the lines along it, so a full fill after
+    /// the partial one gives the bits of two full fills, whatever the periodic ghosts held
+    /// in between.
+    fn fill_velocity_axes(&self, u: &mut [Vec<f64>], periodic: bool) {
         for a in 0..self.lay.dim {
-            if self.settings.boundaries[a][0] == Boundary::Periodic {
+            if !periodic && self.settings.boundaries[a][0] == Boundary::Periodic {
                 continue;
             }
             for (comp, uc) in u.iter_mut().enumerate() {
@@ -398,11 +395,7 @@ impl Cfd {
             if forcing.active() {
                 // the ghosts the forcing reads (on periodic axes it may wrap instead), then
                 // all of them again from what it left
-                if forcing.reads_periodic_ghosts() {
-                    self.fill_velocity(&mut next);
-                } else {
-                    self.fill_velocity_walls(&mut next);
-                }
+                self.fill_velocity_axes(&mut next, forcing.reads_periodic_ghosts());
                 forcing.apply(self, &mut next, w_stage * dt)?;
             }
             self.fill_velocity(&mut next);

@@ -326,16 +326,8 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
                     } else {
                         let t = boundary::ghost_tag(&s.boundaries, &outside);
                         // a periodic ghost is solid where its periodic image is an obstacle
-                        let image = |a: usize| {
-                            if pc[a] + 1 == g[a] {
-                                n[a] - 1
-                            } else if pc[a] == g[a] + n[a] {
-                                0
-                            } else {
-                                pc[a] - g[a]
-                            }
-                        };
-                        let i = image(0) + n[0] * (image(1) + n[1] * image(2));
+                        let c = self.interior_of(self.periodic_image(idx));
+                        let i = c[0] + n[0] * (c[1] + n[1] * c[2]);
                         if t == GHOST && self.obstacle[i] {
                             OBSTACLE
                         } else {
@@ -787,10 +779,17 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         self.steps += 1;
     }
 
-    /// The interior cell (padded index) whose populations periodic ghost cell `cell` copies.
+    /// Padded coordinates of padded cell `cell`.
+    fn padded_coords(&self, cell: usize) -> [usize; 3] {
+        let st = self.strides;
+        [cell % st[1], (cell / st[1]) % self.padded[1], cell / st[2]]
+    }
+
+    /// The interior cell (padded index) whose populations periodic ghost cell `cell` copies
+    /// (ghost layers wrapped along every axis; an interior cell is its own image).
     fn periodic_image(&self, cell: usize) -> usize {
         let st = self.strides;
-        let mut p = [cell % st[1], (cell / st[1]) % self.padded[1], cell / st[2]];
+        let mut p = self.padded_coords(cell);
         for (a, pa) in p.iter_mut().enumerate() {
             let (g, n) = (self.first[a], self.padded[a] - 2 * self.first[a]);
             if *pa < g {
@@ -804,8 +803,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
 
     /// Interior coordinates of padded cell `cell`.
     fn interior_of(&self, cell: usize) -> [usize; 3] {
-        let st = self.strides;
-        let p = [cell % st[1], (cell / st[1]) % self.padded[1], cell / st[2]];
+        let p = self.padded_coords(cell);
         std::array::from_fn(|a| p[a] - self.first[a])
     }
 
