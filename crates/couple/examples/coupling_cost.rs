@@ -255,7 +255,7 @@ fn main() {
     }
     let (s, (g, e, parts)) = (best[2], best_split);
     println!(
-        "LBM {count} moving spheres: {:.1} MLUPS over all cells, {:.1} over fluid cells ({} fluid cells, {} links, {:.0} cells created per step); per step {:.2} ms: geometry {:.2} ms, boundary fill, slab cut and sums {:.2} ms, sweep with the links (bounce-back and exchange) {:.2} ms",
+        "LBM {count} moving spheres: {:.1} MLUPS over all cells, {:.1} over fluid cells ({} fluid cells, {} links, {:.0} cells created per step); per step {:.2} ms: geometry {:.2} ms, boundary fill or unfill, slab cut, sums (and in place the links' bounce-back and exchange) {:.2} ms, sweep (between two lattices with the links) {:.2} ms",
         cells / s / 1e6,
         m.fluid_cells() as f64 / s / 1e6,
         m.fluid_cells(),

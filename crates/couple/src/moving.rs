@@ -76,8 +76,9 @@ pub struct MovingSpheres {
     pub created: u64,
     pub destroyed: u64,
     /// wall seconds spent in geometry updates, and in the steps outside their sweep (the
-    /// fill, the links cut into slabs, the sums merged: [`Lbm::seconds_moving_links`]; the
-    /// links' bounce-back and momentum exchange run inside the sweep)
+    /// fill or unfill, the links cut into slabs, the sums merged, and in place the links'
+    /// bounce-back and momentum exchange: [`Lbm::seconds_moving_links`]; between two
+    /// lattices those run inside the sweep)
     pub seconds_geometry: f64,
     pub seconds_exchange: f64,
     /// the geometry update's wall seconds by part: finding the cells that change, the
@@ -1251,6 +1252,75 @@ mod tests {
             300,
         );
         assert!(created > 100, "{created}");
+    }
+
+    #[test]
+    fn moving_spheres_in_place_give_the_bits_of_two_lattices() {
+        // the in-place (AA) step with moving links defers the streamed step's unfill until
+        // the geometry has moved, and changes cells in state S. Free spheres falling across
+        // the periodic faces (x, y) in a box with walls (z), and spheres moved along the
+        // walls as close as they may come, must
+        // give exactly the positions, velocities, spins, forces and fluid of the step
+        // between two lattices, after an odd count of steps (state S) and an even one
+        // (state C)
+        let mut settings = periodic(30, 0.7);
+        settings.cells = [30, 26, 24];
+        settings.boundaries[2] = [LbmBoundary::Wall { velocity: [0.0; 3] }; 2];
+        let run = |in_place: bool, free: bool, steps: usize| {
+            let (centres, radii, velocities) = if free {
+                (
+                    vec![[1.4, 24.9, 6.5], [15.2, 12.1, 16.0], [24.3, 5.7, 11.2]],
+                    vec![3.2, 4.1, 2.9],
+                    vec![
+                        [-0.02, 0.015, -0.01],
+                        [0.01, 0.0, 0.012],
+                        [0.025, -0.02, 0.0],
+                    ],
+                )
+            } else {
+                // surfaces 1.2 and 1.1 cells from the walls (the closest a sphere may come)
+                (
+                    vec![[2.1, 3.3, 4.7], [17.5, 20.2, 19.4]],
+                    vec![3.5, 3.5],
+                    vec![[-0.031, 0.017, 0.0], [0.023, 0.029, 0.0]],
+                )
+            };
+            let mut s =
+                MovingSpheres::new(settings.clone(), &centres, &radii, &velocities).unwrap();
+            s.lbm.set_in_place(in_place);
+            s.omega[1] = [0.0, 0.003, -0.002];
+            let mass = [8.0 * 137.0, 8.0 * 290.0, 8.0 * 102.0];
+            let gravity = [[0.0, 0.0, -0.04], [0.01, 0.0, 0.03], [0.0, -0.02, -0.02]];
+            for _ in 0..steps {
+                if free {
+                    s.step_free(&mass, &gravity).unwrap();
+                } else {
+                    s.step_prescribed().unwrap();
+                }
+            }
+            assert_eq!(s.lbm.pattern(), if in_place { "aa" } else { "two-lattice" });
+            let (rho, u) = s.lbm.fields();
+            let bits =
+                |v: &[[f64; 3]]| -> Vec<u64> { v.iter().flatten().map(|x| x.to_bits()).collect() };
+            let mut all = bits(&s.centre);
+            all.extend(bits(&s.velocity));
+            all.extend(bits(&s.omega));
+            all.extend(bits(&s.force));
+            all.extend(rho.iter().map(|x| x.to_bits()));
+            all.extend(bits(&u));
+            (all, s.created, s.destroyed)
+        };
+        for free in [true, false] {
+            for steps in [121, 160] {
+                let (a, b) = (run(false, free, steps), run(true, free, steps));
+                assert!(a.1 > 50 && a.2 > 50, "created {} destroyed {}", a.1, a.2);
+                assert_eq!((a.1, a.2), (b.1, b.2));
+                assert!(
+                    a.0 == b.0,
+                    "in place differs from two lattices after {steps} steps (free: {free})"
+                );
+            }
+        }
     }
 
     #[test]

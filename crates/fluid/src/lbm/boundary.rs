@@ -71,14 +71,7 @@ impl<T: Real> Bounce<T> {
     ///   P_q(x - c_q) = source - (target - second).
     #[inline(always)]
     pub(crate) fn second_in_state_s(&self, plane: usize) -> usize {
-        let d = self.second as isize - self.source as isize;
-        if d == 0 {
-            self.target
-        } else if d.unsigned_abs() < plane {
-            (self.target as isize + d) as usize
-        } else {
-            (self.source as isize - (self.target as isize - self.second as isize)) as usize
-        }
+        second_in_state_s(self.source, self.target, self.second, plane)
     }
 
     /// An entry that is overwritten before use.
@@ -92,6 +85,24 @@ impl<T: Real> Bounce<T> {
             add: T::of(0.0),
             add_scale: 1.0,
         }
+    }
+}
+
+/// [`Bounce::second_in_state_s`] of a link given by its three population indices (state C).
+#[inline(always)]
+pub(crate) fn second_in_state_s(
+    source: usize,
+    target: usize,
+    second: usize,
+    plane: usize,
+) -> usize {
+    let d = second as isize - source as isize;
+    if d == 0 {
+        target
+    } else if d.unsigned_abs() < plane {
+        (target as isize + d) as usize
+    } else {
+        (source as isize - (target as isize - second as isize)) as usize
     }
 }
 

@@ -153,14 +153,18 @@ pub struct Lbm<L: Lattice, T: Real> {
     /// state S of the AA pattern: the last step was in place and streamed, so that
     /// f*_q(x) = P_qbar(x + c_q) ([`kernel`]); else state C, f*_q(x) = P_q(x)
     swapped: bool,
+    /// in state S, the unfill of the streamed step not yet run: a step with moving links
+    /// ([`Lbm::step_with_moving_links`]) leaves it to the next step, which runs it with the
+    /// links of the geometry moved in between
+    pub(crate) unfill_pending: bool,
     isa: Isa,
     /// non-temporal stores: on for lattices too large for the caches, where the timing
     /// trial of the first sweeps confirms them ([`StoreTrial`])
     stream_stores: bool,
     store_trial: Option<StoreTrial>,
     /// wall seconds [`Lbm::step_with_moving_links`] spends outside the sweep: the boundary
-    /// fill, the links cut into slabs, the slabs' sums merged (the links themselves are
-    /// handled inside the sweep)
+    /// fill or unfill, the links cut into slabs, the slabs' sums merged, and in place the
+    /// links' pass (between two lattices the links are handled inside the sweep)
     pub seconds_moving_links: f64,
     pub steps: u64,
     _lattice: std::marker::PhantomData<L>,
@@ -231,6 +235,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
             local: local_offsets::<L>(plane),
             in_place: pattern_override().unwrap_or(true),
             swapped: false,
+            unfill_pending: false,
             settings,
             padded,
             first,
@@ -512,6 +517,10 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
     /// same arithmetic as in the two-lattice step, so the populations are the same bits.
     fn step_in_place(&mut self) {
         if self.swapped {
+            if self.unfill_pending {
+                boundary::unfill(self);
+                self.unfill_pending = false;
+            }
             let local = self.local;
             self.sweep_in_place(&local);
             self.swapped = false;
@@ -600,6 +609,9 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         if !self.swapped {
             return;
         }
+        // the gather reads only the fluid cells' post-collision slots, which the unfill
+        // does not write: a pending one is simply dropped
+        self.unfill_pending = false;
         let (plane, pull) = (self.plane, self.pull);
         let src = &self.f;
         let dst = Dst(self.scratch.as_mut_ptr());
@@ -620,11 +632,18 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
     /// The post-collision population f*_q of padded fluid cell `cell` in either state.
     #[inline(always)]
     pub(crate) fn post(&self, q: usize, cell: usize) -> T {
+        self.f[self.post_index(q, cell)]
+    }
+
+    /// Where [`Lbm::post`] finds f*_q of padded cell `cell`: P_q(x) in state C, and in
+    /// state S P_qbar(x + c_q), the slot x pulled its f_qbar from (before the unfill of a
+    /// periodic ghost there too, which the unfill only copies from).
+    #[inline(always)]
+    pub(crate) fn post_index(&self, q: usize, cell: usize) -> usize {
         if self.swapped {
-            // state S: f*_q(x) went to P_qbar(x + c_q), the slot x pulled its f_qbar from
-            self.f[cell + self.pull[L::opposite(q)] - self.plane]
+            cell + self.pull[L::opposite(q)] - self.plane
         } else {
-            self.f[q * self.plane + cell]
+            q * self.plane + cell
         }
     }
 
@@ -1430,6 +1449,7 @@ impl<L: Lattice, T: Real> LatticeFluid for Lbm<L, T> {
             *d = T::of(*s);
         }
         self.swapped = false;
+        self.unfill_pending = false;
         Ok(())
     }
 }

@@ -13,7 +13,9 @@
 //!   surface velocity there (Ladd's moving-wall term). Either they replace the lattice's
 //!   obstacle links ([`Lbm::move_obstacles`]), or, for particles that move every step, the
 //!   caller hands them over afresh in each step ([`Lbm::step_with_moving_links`]), which
-//!   bounces them back and sums their momentum exchange in the same pass.
+//!   bounces them back and sums their momentum exchange in the same pass, in place (the AA
+//!   pattern of [`super::kernel`], the geometry moved in state S between a streamed and a
+//!   local step) or between two lattices, the same bits either way.
 //!
 //! Tags, the periodic ghost images of the changed cells and the runs of fluid cells are
 //! updated in place; the face links are kept.
@@ -210,7 +212,12 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
     /// caller (which must set them before the next step: a link into a cell uncovered here
     /// would write into the fluid).
     pub fn move_obstacle_cells(&mut self, changes: &[CellChange]) -> Result<Vec<(f64, [f64; 3])>> {
-        self.canonical();
+        // after an in-place step with moving links (state S, its unfill left to the next
+        // step) the cells change where state S holds them ([`Lbm::post_index`]); the
+        // deferred unfill then runs with the links of the new geometry
+        if !self.unfill_pending {
+            self.canonical();
+        }
         let n = self.settings.cells;
         let inside = |c: &[usize; 3]| (0..3).all(|a| c[a] < n[a]);
         let mut exchanged = Vec::with_capacity(changes.len());
@@ -267,7 +274,8 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
             // shifted by F / (2 rho), as in set_equilibrium, so that u reads back
             let u: [f64; 3] = std::array::from_fn(|a| u[a] + 0.5 * force[a] / rho);
             for q in 0..L::Q {
-                self.f[q * self.plane + p] = T::of(equilibrium::<L>(q, rho, u));
+                let at = self.post_index(q, p);
+                self.f[at] = T::of(equilibrium::<L>(q, rho, u));
             }
         }
         for ch in changes {
@@ -456,21 +464,53 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         )
     }
 
-    /// One time step with moving obstacle links: the boundary fill, then the stream-collide
-    /// sweep slab by slab, each slab's links bounced back (Bouzidi's interpolation with
-    /// Ladd's moving-wall term, as [`Lbm::set_obstacle_links`] builds them) right before the
-    /// slab's cells are updated, groups summed afterwards. Returns each group's sum.
+    /// One time step with moving obstacle links: the links bounced back (Bouzidi's
+    /// interpolation with Ladd's moving-wall term, as [`Lbm::set_obstacle_links`] builds
+    /// them) and their momentum exchanged in the same pass, groups summed afterwards.
+    /// Returns each group's sum.
     ///
-    /// Done in the slab's own task, a link's three populations lie around the cells the
-    /// sweep reads there anyway (a separate pass over all links before the sweep spent most
-    /// of its time waiting on those loads, measured in docs/performance.md).
+    /// In place (the AA pattern, where [`Lbm::in_place_possible`]), steps alternate:
+    /// - from state C: the boundary fill, the links into the solid slots (as in the
+    ///   two-lattice step), the streamed sweep to state S; the unfill is left to the next
+    ///   step, since the geometry moves in between ([`Lbm::move_obstacle_cells`] changes
+    ///   cells in state S);
+    /// - from state S: the unfill (periodic images, face links) and the links run
+    ///   backwards, the returning f_qbar(x) = w1 f*_q(x) + w2 second + add into the slot
+    ///   x reads it from ([`boundary::unfill`]), f*_q(x) read from the solid slot the
+    ///   streamed sweep pushed it into; then the local sweep, back to state C.
+    ///
+    /// Either pass reads and writes slots that the other links do not touch (as the fill
+    /// and the unfill), so it runs over all links before the sweep, slab by slab in
+    /// parallel. (Inside the in-place sweep a link's second population beyond half way,
+    /// f*_qbar(x), sits in a slot of the cell x - c_q, which the sweep of a neighbouring
+    /// slab may already have overwritten.) Each link computes what the two-lattice step
+    /// computes from the same values, and the sums go in the same order: the same bits.
+    ///
+    /// Between two lattices (pressure faces, or `GRANFLOW_LBM_PATTERN=two-lattice`): the
+    /// boundary fill, then the stream-collide sweep slab by slab, each slab's links bounced
+    /// back right before the slab's cells are updated, in the slab's own task: a link's
+    /// three populations then lie around the cells the sweep reads there anyway (a separate
+    /// pass over all links before the sweep spent most of its time waiting on those loads
+    /// in a lattice twice the cache, measured in docs/performance.md).
     ///
     /// An invalid link (not from a fluid cell into an obstacle cell, or out of slab order)
-    /// stops the step with an error that names it; the lattices are then not swapped.
+    /// stops the step with an error that names it; the step is then not taken (the fluid
+    /// stays in the state it was, which any later step or reading accepts).
     pub fn step_with_moving_links<M: MovingLinks>(&mut self, links: &M) -> Result<Vec<M::Sum>> {
-        self.canonical();
+        let in_place = self.goes_in_place();
+        if !in_place {
+            self.canonical();
+        }
         let t0 = std::time::Instant::now();
-        boundary::fill(self);
+        // from state C the fill before a pulled (or streamed) sweep; from state S what the
+        // last streamed step left undone
+        let streamed = !self.swapped;
+        if streamed {
+            boundary::fill(self);
+        } else if self.unfill_pending {
+            boundary::unfill(self);
+            self.unfill_pending = false;
+        }
         let groups = links.groups();
         let total: usize = (0..groups).map(|g| links.group_len(g)).sum();
         // each group's links cut into runs of one slab: (group, first, end) per slab (one
@@ -516,8 +556,15 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
             }
         }
         let f = super::kernel::Dst(self.f.as_mut_ptr());
-        let dst = self.sweep_destination();
-        let seconds = t0.elapsed().as_secs_f64();
+        let dst = if in_place {
+            f
+        } else {
+            self.sweep_destination()
+        };
+        // where a link finds f*_q(x) and writes the returning population: state C (source,
+        // target) or state S (target, source)
+        let state_s = !streamed;
+        let plane = self.plane;
         let this = &*self;
         // per slab: each of its runs of links bounced back and summed
         let slab_links = |z: usize| -> Result<Vec<(usize, M::Sum)>> {
@@ -532,18 +579,32 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
                     links.fill(g, first, &mut block);
                     this.block_bounce(&block, &mut bounce)?;
                     for k in 0..block.len {
-                        // SAFETY: a valid link's indices lie in the population buffer; its
-                        // source and second are fluid or periodic ghost populations, which
-                        // no link writes, and its target an obstacle population, which only
-                        // its own fluid cell (in this slab) reads in this sweep, written
-                        // only by links (shared stores, so that even a link given twice
-                        // does not race)
+                        let (source, target) = (bounce.source[k], bounce.target[k]);
+                        let (from, to, second) = if state_s {
+                            let second = boundary::second_in_state_s(
+                                source,
+                                target,
+                                bounce.second[k],
+                                plane,
+                            );
+                            (target, source, second)
+                        } else {
+                            (source, target, bounce.second[k])
+                        };
+                        // SAFETY: a valid link's indices lie in the population buffer. In
+                        // state C (either pattern) its source and second are fluid or
+                        // periodic ghost populations, which no link writes, and its target
+                        // an obstacle population, which only its own fluid cell (in this
+                        // slab) reads in this sweep; in state S the roles are those of
+                        // `boundary::unfill` (the written source read by nothing else).
+                        // Written only by links, with shared stores, so that even a link
+                        // given twice does not race.
                         unsafe {
-                            let out = *f.0.add(bounce.source[k]);
+                            let out = *f.0.add(from);
                             let back = T::of(bounce.w1[k]) * out
-                                + T::of(bounce.w2[k]) * *f.0.add(bounce.second[k])
+                                + T::of(bounce.w2[k]) * *f.0.add(second)
                                 + T::of(bounce.add[k]);
-                            T::store_shared(f.0.add(bounce.target[k]), back);
+                            T::store_shared(f.0.add(to), back);
                             block.out[k] = out.f64();
                             block.back[k] = back.f64();
                         }
@@ -554,16 +615,38 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
             }
             Ok(sums)
         };
-        // the hook writes obstacle populations, each read only by the update of its link's
-        // fluid cell, which lies in slab z
-        let per_slab_sums = this.sweep_slabs(dst, slab_links)?;
-        self.finish_sweep();
+        let per_slab_sums = if in_place {
+            let sums: Vec<Vec<(usize, M::Sum)>> = if total < 4096 {
+                (0..slabs).map(slab_links).collect::<Result<_>>()?
+            } else {
+                (0..slabs)
+                    .into_par_iter()
+                    .map(slab_links)
+                    .collect::<Result<_>>()?
+            };
+            let seconds = t0.elapsed().as_secs_f64();
+            let offsets = if streamed { self.pull } else { self.local };
+            self.sweep_in_place(&offsets);
+            self.swapped = streamed;
+            self.unfill_pending = streamed;
+            self.steps += 1;
+            self.seconds_moving_links += seconds;
+            sums
+        } else {
+            let seconds = t0.elapsed().as_secs_f64();
+            // the hook writes obstacle populations, each read only by the update of its
+            // link's fluid cell, which lies in slab z
+            let sums = this.sweep_slabs(dst, slab_links)?;
+            self.finish_sweep();
+            self.seconds_moving_links += seconds;
+            sums
+        };
         let t1 = std::time::Instant::now();
         let mut sums: Vec<M::Sum> = (0..groups).map(|_| M::Sum::default()).collect();
         for (g, part) in per_slab_sums.into_iter().flatten() {
             links.merge(&mut sums[g], part);
         }
-        self.seconds_moving_links += seconds + t1.elapsed().as_secs_f64();
+        self.seconds_moving_links += t1.elapsed().as_secs_f64();
         Ok(sums)
     }
 
