@@ -129,6 +129,8 @@ pub struct Lbm<L: Lattice, T: Real> {
     /// the populations: post-collision `f[q * plane + cell]` in state C, streamed and
     /// swapped in state S ([`Lbm::post`] reads either)
     pub(crate) f: AlignedBuf<T>,
+    /// the second lattice, allocated when a step between two lattices or a gather into
+    /// state C first needs it (empty until then: in-place runs never do)
     scratch: AlignedBuf<T>,
     pub(crate) tag: Vec<u8>,
     /// interior obstacle cells (i + nx (j + ny k))
@@ -242,7 +244,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
             strides,
             plane,
             f: AlignedBuf::zeroed(total),
-            scratch: AlignedBuf::zeroed_skewed(total, SCRATCH_SKEW / std::mem::size_of::<T>()),
+            scratch: AlignedBuf::zeroed(0),
             tag: vec![FLUID; cells],
             obstacle: vec![false; n_int],
             runs: Vec::new(),
@@ -612,9 +614,9 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         // the gather reads only the fluid cells' post-collision slots, which the unfill
         // does not write: a pending one is simply dropped
         self.unfill_pending = false;
+        let dst = self.second_lattice();
         let (plane, pull) = (self.plane, self.pull);
         let src = &self.f;
-        let dst = Dst(self.scratch.as_mut_ptr());
         self.runs.par_iter().for_each(|r| {
             let dst = &dst;
             for q in 0..L::Q {
@@ -708,7 +710,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
     fn sweep(&mut self) {
         let trial = self.store_trial.map(|t| t.sweeps);
         let started = std::time::Instant::now();
-        let dst = Dst(self.scratch.as_mut_ptr());
+        let dst = self.second_lattice();
         let src = kernel::Src::new(self.f.as_ptr(), self.f.len());
         // in the trial: a first sweep with plain stores (untimed: it faults in the second
         // lattice's pages), then streaming and plain stores in turn
@@ -785,6 +787,16 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
 
     /// The destination of the next sweep, for [`Lbm::sweep_slabs`].
     pub(crate) fn sweep_destination(&mut self) -> Dst<T> {
+        self.second_lattice()
+    }
+
+    /// The second lattice (allocated on first use, skewed by half a 4 KiB page against
+    /// the first, see [`SCRATCH_SKEW`]), as a destination.
+    fn second_lattice(&mut self) -> Dst<T> {
+        if self.scratch.len() != self.f.len() {
+            self.scratch =
+                AlignedBuf::zeroed_skewed(self.f.len(), SCRATCH_SKEW / std::mem::size_of::<T>());
+        }
         Dst(self.scratch.as_mut_ptr())
     }
 
