@@ -519,10 +519,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
     /// same arithmetic as in the two-lattice step, so the populations are the same bits.
     fn step_in_place(&mut self) {
         if self.swapped {
-            if self.unfill_pending {
-                boundary::unfill(self);
-                self.unfill_pending = false;
-            }
+            self.finish_pending_unfill();
             let local = self.local;
             self.sweep_in_place(&local);
             self.swapped = false;
@@ -534,6 +531,15 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
             self.swapped = true;
         }
         self.steps += 1;
+    }
+
+    /// Runs the unfill that a streamed step with moving links left undone
+    /// ([`Lbm::unfill_pending`]), before the local step reads state S.
+    pub(crate) fn finish_pending_unfill(&mut self) {
+        if self.unfill_pending {
+            boundary::unfill(self);
+            self.unfill_pending = false;
+        }
     }
 
     /// Whether the boundaries allow in-place steps: no pressure face (its extrapolation

@@ -507,9 +507,8 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
         let streamed = !self.swapped;
         if streamed {
             boundary::fill(self);
-        } else if self.unfill_pending {
-            boundary::unfill(self);
-            self.unfill_pending = false;
+        } else {
+            self.finish_pending_unfill();
         }
         let groups = links.groups();
         let total: usize = (0..groups).map(|g| links.group_len(g)).sum();
@@ -556,11 +555,8 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
             }
         }
         let f = super::kernel::Dst(self.f.as_mut_ptr());
-        let dst = if in_place {
-            f
-        } else {
-            self.sweep_destination()
-        };
+        // the second lattice, for a step between two lattices only
+        let dst = (!in_place).then(|| self.sweep_destination());
         // where a link finds f*_q(x) and writes the returning population: state C (source,
         // target) or state S (target, source)
         let state_s = !streamed;
@@ -636,6 +632,7 @@ impl<L: Lattice, T: Real> Lbm<L, T> {
             let seconds = t0.elapsed().as_secs_f64();
             // the hook writes obstacle populations, each read only by the update of its
             // link's fluid cell, which lies in slab z
+            let dst = dst.expect("the second lattice of a two-lattice step");
             let sums = this.sweep_slabs(dst, slab_links)?;
             self.finish_sweep();
             self.seconds_moving_links += seconds;
